@@ -1,0 +1,27 @@
+"""Errors a user can act on. The CLI prints them as one line and exits non-zero."""
+
+
+class UserError(Exception):
+    """A problem with the user's input (config, option, file, device).
+
+    Printed as ``error: <message>`` with exit code 2; no traceback unless --debug.
+    """
+
+    exit_code = 2
+
+
+class ConfigError(UserError):
+    """A configuration value is missing, mistyped, out of bounds or unknown.
+
+    The message always names the key and the file (or the --set option).
+    """
+
+    def __init__(self, source: str, key: str, problem: str):
+        self.source = source
+        self.key = key
+        self.problem = problem
+        super().__init__(f"{source}: {key}: {problem}")
+
+
+class DeviceError(UserError):
+    """A bus or device cannot be opened or used (missing interface, no permission)."""
