@@ -1,0 +1,146 @@
+# The compiled CAN codec: C structs precomputed from the DBC (via cantools) at
+# construction, and noexcept nogil encode/decode over them. cimport this from the loop:
+#     from hdfra_rt.can.codec cimport ControllerCodec, RX_OK
+from libc.stdint cimport uint8_t, uint16_t, uint32_t, uint64_t, int8_t, int16_t, int64_t
+from hdfra_rt.io_types cimport Measurement, Command
+
+cdef enum:
+    CODEC_MAX_SIGNALS = 12
+    CODEC_MAX_MESSAGES = 64
+    CODEC_MAX_NODES = 16
+    CODEC_N_IDS = 2048          # classic CAN 11-bit identifiers
+    CODEC_MAX_DLC = 8
+    N_STATUS = 7
+
+# Result of every encode/decode. 0 = accepted; the others are rejection reasons
+# (counted per receiver, per message). Never an exception under nogil.
+cpdef enum RxStatus:
+    RX_OK = 0
+    RX_UNKNOWN_ID = 1
+    RX_WRONG_DLC = 2
+    RX_BAD_CRC = 3
+    RX_REPEATED_COUNTER = 4
+    RX_COUNTER_JUMP = 5
+    RX_OUT_OF_RANGE = 6
+
+cdef enum SigRole:
+    ROLE_DATA = 0
+    ROLE_COUNTER = 1
+    ROLE_CRC = 2
+
+# Per-frame freshness bits in Measurement.fresh_mask (above io_types' FreshBit group
+# bits 1, 2, 4, 8). A group bit (FRESH_ENCODERS ...) is set once every frame of the
+# group has been accepted since the loop cleared fresh_mask.
+cdef enum FreshFrameBit:
+    FRESH_ENC_J1 = 0x100
+    FRESH_ENC_J2 = 0x200
+    FRESH_ENC_J3 = 0x400
+    FRESH_PRES_J1 = 0x800
+    FRESH_PRES_J2 = 0x1000
+    FRESH_PRES_J3 = 0x2000
+    FRESH_STRAIN_L3 = 0x4000
+    FRESH_VALVE_J1 = 0x8000
+    FRESH_VALVE_J2 = 0x10000
+    FRESH_VALVE_J3 = 0x20000
+
+cdef struct SigLayout:
+    uint8_t shift           # bit shift in the 64-bit frame word (LE word or BE word)
+    uint8_t length          # bits
+    uint8_t big_endian      # 1: Motorola (BE word), 0: Intel (LE word)
+    uint8_t is_signed
+    uint8_t role            # SigRole
+    int8_t data_index       # slot in the physical-values array; -1 for E2E signals
+    uint64_t mask
+    uint64_t sign_bit
+    double scale
+    double offset
+    double enc_min          # DBC minimum - |scale|*1e-6 (cantools' strict encode rule)
+    double enc_max
+    double bits_lo          # representable raw range of the bit field
+    double bits_hi
+    int64_t raw_lo          # accepted raw range on decode (DBC min/max in raw units)
+    int64_t raw_hi
+
+cdef struct MsgLayout:
+    uint32_t frame_id
+    uint8_t dlc
+    uint8_t n_signals
+    uint8_t n_data
+    int8_t crc_byte         # -1: no CRC
+    int8_t counter_sig      # index into sig[], -1: no alive counter
+    uint8_t counter_mask    # 2^bits - 1 of the alive counter
+    uint8_t any_big_endian
+    uint8_t data_id_lo      # E2E data ID = frame id, low byte then high byte
+    uint8_t data_id_hi
+    SigLayout sig[CODEC_MAX_SIGNALS]
+
+cdef struct RxState:
+    int16_t last_counter    # -1: nothing received yet (first frame accepted)
+    uint8_t max_delta       # largest accepted counter step (1 = no loss tolerated)
+
+# Health as seen by the controller's receiver (heartbeats, EMCY, sensor status nibbles)
+cdef struct NodeHealth:
+    uint8_t nmt_state[CODEC_MAX_NODES]        # last heartbeat state (0xFF: none yet)
+    uint32_t heartbeats[CODEC_MAX_NODES]      # accepted heartbeats per node
+    uint16_t emcy_code[CODEC_MAX_NODES]       # last EMCY error code (0 = reset)
+    uint8_t emcy_register[CODEC_MAX_NODES]
+    uint32_t emcy_count[CODEC_MAX_NODES]
+    uint8_t encoder_status[3]
+    uint8_t pressure_status[3]
+    uint8_t strain_status
+
+cdef uint8_t crc8_e2e(uint8_t id_lo, uint8_t id_hi, const uint8_t* data, int n, int skip) noexcept nogil
+cdef int msg_decode(const MsgLayout* m, const uint8_t* data, int dlc, double* values,
+                    RxState* st, int* counter_out) noexcept nogil
+cdef int msg_encode(const MsgLayout* m, const double* values, uint8_t counter,
+                    uint8_t* out) noexcept nogil
+
+cdef class Codec:
+    cdef MsgLayout msgs[CODEC_MAX_MESSAGES]
+    cdef int16_t index_of[CODEC_N_IDS]
+    cdef uint8_t rx_enabled[CODEC_MAX_MESSAGES]
+    cdef uint8_t tx_enabled[CODEC_MAX_MESSAGES]
+    cdef RxState rx_state[CODEC_MAX_MESSAGES]
+    cdef uint8_t tx_counter[CODEC_MAX_MESSAGES]
+    cdef uint64_t counts[N_STATUS]                          # [0] accepted, [k] reason k
+    cdef uint64_t counts_by_msg[CODEC_MAX_MESSAGES][N_STATUS]
+    cdef uint64_t unknown_last_id
+    cdef int n_msgs
+    cdef readonly object db
+    cdef readonly object node
+    cdef readonly tuple names
+    cdef readonly tuple data_signal_names
+    cdef readonly tuple infos
+
+    cdef int decode_c(self, uint32_t frame_id, const uint8_t* data, int dlc,
+                      double* values, int* msg_index) noexcept nogil
+    cdef int encode_c(self, int msg_index, const double* values, uint8_t* out) noexcept nogil
+    cdef int _index(self, object key) except -2
+
+cdef class ControllerCodec(Codec):
+    cdef int8_t kind[CODEC_MAX_MESSAGES]
+    cdef int8_t slot[CODEC_MAX_MESSAGES]
+    cdef int8_t field[CODEC_MAX_MESSAGES][4]
+    cdef int i_sync
+    cdef int i_setpoints
+    cdef int i_control_words
+    cdef int i_estop
+    cdef int i_heartbeat
+    cdef int i_nmt
+    cdef NodeHealth health
+    cdef readonly tuple node_names
+
+    cdef int decode_into(self, Measurement* meas, uint32_t frame_id, const uint8_t* data,
+                         int dlc) noexcept nogil
+    cdef int decode_message_into(self, Measurement* meas, object msg)
+    cdef int encode_command(self, const Command* cmd, uint8_t* out) noexcept nogil
+    cdef int encode_control_words(self, const Command* cmd, uint8_t* out) noexcept nogil
+    cdef int encode_sync(self, uint8_t counter, uint8_t* out) noexcept nogil
+    cdef int encode_heartbeat(self, uint8_t nmt_state, uint8_t* out) noexcept nogil
+    cdef int encode_estop(self, uint8_t active, uint8_t reason, uint8_t* out) noexcept nogil
+
+cdef class MeasurementBuffer:
+    cdef Measurement m
+
+cdef class CommandBuffer:
+    cdef Command c

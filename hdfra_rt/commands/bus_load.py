@@ -1,0 +1,79 @@
+"""`hdfra-rt bus-load`: frames per second and worst-case bus load of the schedule."""
+from __future__ import annotations
+
+import argparse
+
+from ..cli_common import write_json
+from ..errors import UserError
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "bus-load",
+        help="frames/s and worst-case (bit-stuffed) CAN bus load of the bus schedule",
+        description="Print, for the configured bus schedule (hdfra_rt/can/schedule.py, ids and "
+                    "lengths from can_dbc/hdfra.dbc), every cyclic frame with its rate, the total "
+                    "frames per second and the worst-case bus load with bit stuffing at 1 Mbit/s "
+                    "and 500 kbit/s (and at --bitrate).",
+    )
+    p.add_argument("--bitrate", type=int, default=None, metavar="N",
+                   help="also report the load at N bit/s")
+    p.add_argument("--major-period-ms", type=float, default=None, metavar="MS",
+                   help="major cycle period in ms (default 10)")
+    p.add_argument("--substeps", type=int, default=None, metavar="N",
+                   help="fast substeps per major cycle (default 10)")
+    p.add_argument("--dbc", default=None, metavar="PATH", help="DBC file (default can_dbc/hdfra.dbc)")
+    p.add_argument("--json", default=None, metavar="PATH", help="write the report as JSON ('-' = stdout)")
+    p.add_argument("--quiet", action="store_true", help="no table, only the JSON (with --json)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..can.dbc import load_dbc
+    from ..can.schedule import DEFAULT_MAJOR_PERIOD_S, DEFAULT_SUBSTEPS, default_schedule
+
+    if args.bitrate is not None and not 10_000 <= args.bitrate <= 8_000_000:
+        raise UserError(f"--bitrate {args.bitrate}: expected 10000..8000000 bit/s")
+    major = DEFAULT_MAJOR_PERIOD_S if args.major_period_ms is None else args.major_period_ms / 1000.0
+    substeps = DEFAULT_SUBSTEPS if args.substeps is None else args.substeps
+    db = load_dbc(args.dbc) if args.dbc else None
+    sched = default_schedule(major, substeps, db)
+    rep = sched.report(args.bitrate)
+    if not args.quiet:
+        print(format_report(rep))
+    write_json(args.json, rep)
+    return 0
+
+
+def format_report(rep: dict) -> str:
+    lines = [
+        f"bus schedule: major cycle {rep['major_period_s'] * 1e3:g} ms, {rep['substeps']} substeps "
+        f"of {rep['substep_s'] * 1e3:g} ms",
+        f"worst-case frame length: {rep['stuffed_bits_formula']} bits (11-bit id, with bit stuffing)",
+        "",
+        f"{'frame':<22} {'id':>5}  {'sender':<11} {'dlc':>3} {'bits':>4}  {'trigger':<7} "
+        f"{'rate':<17} {'phase':>5} {'frames/s':>9} {'kbit/s':>8}",
+    ]
+    for r in rep["frames"]:
+        phase = "" if r["phase"] is None else str(r["phase"])
+        lines.append(
+            f"{r['message']:<22} 0x{r['id']:03X}  {r['sender']:<11} {r['dlc']:>3} {r['bits']:>4}  "
+            f"{r['trigger']:<7} {r['every']:<17} {phase:>5} {r['frames_per_s']:>9.1f} "
+            f"{r['bits_per_s'] / 1e3:>8.2f}")
+    pk = rep["peak_substep"]
+    lines += [
+        "",
+        f"total: {rep['frames_per_s']:.1f} frames/s, {rep['bits_per_s'] / 1e3:.2f} kbit/s worst case",
+        f"bus load at 1 Mbit/s:   {rep['load_1mbit'] * 100:6.2f} %  (budget {rep['budget'] * 100:.0f} %: "
+        f"{'OK' if rep['within_budget_1mbit'] else 'OVER'})",
+        f"bus load at 500 kbit/s: {rep['load_500kbit'] * 100:6.2f} %",
+    ]
+    if "load_at_bitrate" in rep:
+        lines.append(f"bus load at {rep['bitrate']} bit/s: {rep['load_at_bitrate'] * 100:6.2f} %")
+    lines += [
+        f"busiest substep: #{pk['index']} with {pk['bits']} bits = {pk['fraction_of_substep_1mbit'] * 100:.0f} % "
+        f"of a substep at 1 Mbit/s ({pk['fraction_of_substep_500kbit'] * 100:.0f} % at 500 kbit/s); "
+        f"timer frames add up to {pk['timer_frames_burst_bits']} bits if they coincide",
+        "event frames (not in the figure): " + ", ".join(rep["event_frames"]),
+    ]
+    return "\n".join(lines)
