@@ -171,6 +171,9 @@ class CanBus:
             return False
         self.stats.tx_frames += 1
         if self.capture is not None:
+            if not msg.timestamp:
+                msg.timestamp = time.time()
+            msg.is_rx = False
             self._capture(msg)
         return True
 

@@ -10,7 +10,7 @@
  * evaluated with the controller's nominal parameters, never the plant's. */
 #define NOMINAL_N_PARAMS 24
 
-static inline void nominal_G1(const double *q, const double *prm, double *G)
+static inline void nominal_G1(const double *q, const double *prm, double *G1out)
 {
     const double g2 = q[1];
     const double g3 = q[2];
@@ -48,15 +48,15 @@ static inline void nominal_G1(const double *q, const double *prm, double *G)
     const double x22 = x13*x20;
     const double x23 = pow(x19, 2);
     const double x24 = S2*x23 + x23*x3 + x4;
-    G[0] = J1 + x15 + x4;
-    G[1] = 0;
-    G[2] = 0;
-    G[4] = G*x18 + M3*x18 + m3*x18 + x15 + x17*x9 + 2*x21 + 2*x22 + x24;
-    G[5] = x12 + x14 + x21 + x22 + x24;
-    G[8] = x24;
-    G[3] = G[1];
-    G[6] = G[2];
-    G[7] = G[5];
+    G1out[0] = J1 + x15 + x4;
+    G1out[1] = 0;
+    G1out[2] = 0;
+    G1out[4] = G*x18 + M3*x18 + m3*x18 + x15 + x17*x9 + 2*x21 + 2*x22 + x24;
+    G1out[5] = x12 + x14 + x21 + x22 + x24;
+    G1out[8] = x24;
+    G1out[3] = G1out[1];
+    G1out[6] = G1out[2];
+    G1out[7] = G1out[5];
 }
 
 static inline void nominal_Phi1(const double *q, const double *qd, const double *prm, double *phi)

@@ -20,6 +20,7 @@ B_i = w3*int l*phi_i, M_ij = w3*int phi_i phi_j, E_i = phi_i(L3).
 Outputs (C, static inline, no allocation):
   hil/plant/arm_dynamics.h      D(q) (5x5), h(q, qd) (Coriolis + centrifugal + gravity),
                                 kinetic and potential energy (for the tests)
+  hdfra_rt/core/nominal_arm.h   the same full model, renamed, for the controller's SFS
   hdfra_rt/core/nominal_rigid.h the controller's rigid model G1(g) = D11(g, p=0) and
                                 Phi1(g, gd) = h_1..3(g, gd, p=0, pd=0), nothing else
 """
@@ -33,6 +34,8 @@ import sympy as sp
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 PLANT_HEADER = ROOT / "hil" / "plant" / "arm_dynamics.h"
 NOMINAL_HEADER = ROOT / "hdfra_rt" / "core" / "nominal_rigid.h"
+# the controller's copy of the full model (its SFS needs the rigid-flexible coupling)
+NOMINAL_ARM_HEADER = ROOT / "hdfra_rt" / "core" / "nominal_arm.h"
 
 # parameter vector layout shared with hil.plant.params.ArmConstants.vector()
 PARAM_NAMES = [
@@ -253,15 +256,18 @@ def generate() -> dict[pathlib.Path, str]:
                   " * evaluated with the controller's nominal parameters, never the plant's. */")
     nparts.append(f"#define NOMINAL_N_PARAMS {len(PARAM_NAMES)}\n")
     nparts.append(_function(
-        "nominal_G1", "const double *q, const double *prm, double *G",
+        "nominal_G1", "const double *q, const double *prm, double *G1out",
         _unpack(q, qd, P, with_vel=False, modes=False),
-        [(f"G[{i * 3 + j}]", None) for (i, j) in up3], G1, mirror=("G", 3)))
+        [(f"G1out[{i * 3 + j}]", None) for (i, j) in up3], G1, mirror=("G1out", 3)))
     nparts.append("")
     nparts.append(_function(
         "nominal_Phi1", "const double *q, const double *qd, const double *prm, double *phi",
         unpack3, [(f"phi[{i}]", None) for i in range(3)], Phi1))
     nparts.append("\n#endif\n")
-    return {PLANT_HEADER: plant, NOMINAL_HEADER: "\n".join(nparts)}
+    nominal_arm = (plant.replace("HDFRA_ARM_DYNAMICS_H", "HDFRA_NOMINAL_ARM_H")
+                   .replace("static inline void arm_", "static inline void nominal_arm_")
+                   .replace("#define ARM_N_PARAMS", "#define NOMINAL_ARM_N_PARAMS"))
+    return {PLANT_HEADER: plant, NOMINAL_HEADER: "\n".join(nparts), NOMINAL_ARM_HEADER: nominal_arm}
 
 
 def main(argv=None) -> int:

@@ -7,7 +7,7 @@ mechanical part comes from the sympy-generated arm_dynamics.h; the hydraulic par
 written here (two-chamber continuity, underlapped four-way valve with square-root
 orifices, first-order spool). Equations and every parameter choice: docs/model.md.
 """
-from libc.math cimport sqrt, sin, cos, fabs, pow, isfinite
+from libc.math cimport sqrt, sin, cos, fabs, pow, isfinite, expm1
 from libc.string cimport memcpy
 import numpy as np
 cimport numpy as cnp
@@ -27,6 +27,29 @@ cdef inline double _orifice(double dp, double plam) noexcept nogil:
     # signed sqrt(|dp|) with a laminar (linear) region below plam: keeps the Jacobian
     # finite at dp = 0, which a fixed-step integrator needs
     return dp / sqrt(sqrt(dp * dp + plam * plam))
+
+
+# pressure scale over which a draining chamber's effective bulk modulus collapses near
+# the cavitation floor (gas/vapour release) and a filling chamber's relief valve opens
+cdef double P_KNEE = 1.0e5
+
+
+cdef inline double _limit_factor(double p, double pdot, double pmin, double pmax) noexcept nogil:
+    # one-sided: a draining chamber near the floor, or a filling one near the relief
+    # setting, sees its pressure rate scaled by 1 - exp(-distance / P_KNEE), so the
+    # pressure approaches the limit asymptotically; refilling (or bleeding) is unscaled.
+    # exactly 1.0 more than ~75 knees (7.5 MPa) from the limit, i.e. at working pressures
+    if pdot < 0.0:
+        if p <= pmin:
+            return 0.0
+        if p - pmin < 75.0 * P_KNEE:
+            return -expm1(-(p - pmin) / P_KNEE)
+    elif pdot > 0.0:
+        if p >= pmax:
+            return 0.0
+        if pmax - p < 75.0 * P_KNEE:
+            return -expm1(-(pmax - p) / P_KNEE)
+    return 1.0
 
 
 cdef inline int _cholesky_solve5(double* A, double* b) noexcept nogil:
@@ -72,7 +95,7 @@ cdef void plant_derivative(const PlantModel* m, const double* y, const double* i
     cdef double kq = hyd[H_CD] * hyd[H_W] * sqrt(2.0 / hyd[H_RHO])
     cdef double u0 = hyd[H_UNDERLAP], plam = hyd[H_PLAM], leak = hyd[H_LEAK]
     cdef double xv, pa, pb, xs, open_pa, open_pb, qa, qb, va, vb, rate, arm_len
-    cdef double s2, chi, a, b, cyl_len, area_a, area_b, tq, fric
+    cdef double s2, chi, a, b, cyl_len, area_a, area_b, tq, fric, xcmd
 
     arm_dynamics(q, qd, m.arm, D, h)
 
@@ -110,13 +133,17 @@ cdef void plant_derivative(const PlantModel* m, const double* y, const double* i
         if m.d_torque_rate[j] != 0.0:
             ydot[IY_PA + j] += m.d_torque_rate[j] / (2.0 * arm_len * area_a)
             ydot[IY_PB + j] -= m.d_torque_rate[j] / (2.0 * arm_len * area_b)
+        # cavitation floor and relief as part of the ODE (not only a projection), so
+        # that derivative() -- solve_ivp, linearisation -- integrates the same model
+        ydot[IY_PA + j] *= _limit_factor(pa, ydot[IY_PA + j], hyd[H_PMIN], hyd[H_PRELIEF])
+        ydot[IY_PB + j] *= _limit_factor(pb, ydot[IY_PB + j], hyd[H_PMIN], hyd[H_PRELIEF])
         # spool: first-order lag to Ge*i, clamped at the travel limit
-        xs = hyd[H_GE] * i_cmd[j]
-        if xs > hyd[H_XMAX]:
-            xs = hyd[H_XMAX]
-        elif xs < -hyd[H_XMAX]:
-            xs = -hyd[H_XMAX]
-        ydot[IY_XV + j] = (xs - xv) / hyd[H_TAUV]
+        xcmd = hyd[H_GE] * i_cmd[j]
+        if xcmd > hyd[H_XMAX]:
+            xcmd = hyd[H_XMAX]
+        elif xcmd < -hyd[H_XMAX]:
+            xcmd = -hyd[H_XMAX]
+        ydot[IY_XV + j] = (xcmd - xv) / hyd[H_TAUV]
         tq = arm_len * (pa * area_a - pb * area_b)
         fric = m.act[j][A_FRIC] * arm_len * arm_len * qd[j]
         if out != NULL:

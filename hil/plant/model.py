@@ -89,7 +89,10 @@ def rest_state(params: PlantParams, gamma0=(0.0, 0.0, 0.0), plant: CompiledPlant
 
         mid = 0.5 * (ps + pt) / 1e6
         sol, info, ier, msg = fsolve(residual, [0.0, mid, mid], full_output=True, xtol=1e-13)
-        if ier != 1:
+        # ier 5 ("not making good progress") is also returned once the residual is at
+        # round-off (xtol 1e-13 is below what the pressures in MPa can resolve): accept
+        # any solution whose scaled residual is negligible
+        if ier != 1 and np.max(np.abs(residual(sol))) > 1e-9:
             raise RuntimeError(f"no static equilibrium for actuator {j + 1}: {msg}")
         y[IY_XV + j] = sol[0] * 1e-6
         y[IY_PA + j] = sol[1] * 1e6

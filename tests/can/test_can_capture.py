@@ -52,5 +52,6 @@ def test_bus_capture_writes_sent_and_received_frames(tmp_path, bus_spec):
         ctl.shutdown()
         dev.shutdown()
     out = cantools_decode(path)
-    assert "ValveSetpoints(" in out and "CurrentJ3: -0.03 A" in out
+    assert "ValveSetpoints(" in out and "CurrentJ3: -0.03" in out
+    assert " T ::" in out and " R ::" in out          # direction: sent and received
     assert "StrainL3(" in out

@@ -1,0 +1,121 @@
+"""Strain-gauge node of flexible link 3: bending strain at two gauges; reconstruction.
+
+Physics (Euler-Bernoulli, assumed modes): the deflection of link 3 is
+``s(l, t) = sum_i phi_i(l) p_i(t)`` (i = 1, 2, the plant's pinned-free shapes), so the
+surface strain of a gauge at ``l_g``, a distance ``c`` (half depth) from the neutral axis,
+is ``eps_g = c * s''(l_g) = c * sum_i phi_i''(l_g) p_i``. With two gauges:
+
+    eps = G p,    G[g, i] = c * phi_i''(l_g)      (2 x 2, ``gauge_matrix``)
+    p   = G^-1 eps                                 (``reconstruction_matrix``)
+
+The reconstruction is exact for a beam that bends only in these two modes (the plant);
+its error is the measurement error times G^-1: ``|dp| <= ||G^-1|| |d eps|``, with
+``d eps`` the quantisation (1e-7, +-half an LSB) and the gauge noise. docs/hil.md gives
+the condition number for the default gauges (0.6 m and 3.0 m) and the measured error.
+
+Pure model ``StrainGauges``: ``sample(p, t)`` -> (eps1, eps2, status); status OVER_RANGE
+(clamped) beyond +-range_strain, FAULT if injected. The model takes ``G`` as data, so it
+knows no beam theory; ``hil.devices`` builds ``G`` from the plant's own mode shapes.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .canopen import CanopenNode, Emcy, NodeConfig
+from .signals import GaussianNoise, signal_quant, value_table
+
+
+@dataclass(frozen=True)
+class StrainConfig(NodeConfig):
+    gauge_positions_m: tuple[float, float] = (0.6, 3.0)   # along link 3 from joint 3
+    noise_sigma: float = 2e-8          # [0.02 microstrain] white, per sample and gauge
+    resolution: float = 1e-7           # [0.1 microstrain] (the DBC LSB)
+    range_strain: float = 3e-3         # [+-3000 microstrain] (the DBC range)
+
+
+def gauge_matrix(phi_dd_at_gauges: np.ndarray, half_depth_m: float) -> np.ndarray:
+    """G (gauges x modes) from ``phi_dd_at_gauges`` of shape (modes, gauges), i.e.
+    ``ModalShapes.phi_dd(positions)``: ``G = c * phi_dd.T``."""
+    return float(half_depth_m) * np.asarray(phi_dd_at_gauges, dtype=float).T
+
+
+def reconstruction_matrix(G: np.ndarray) -> np.ndarray:
+    """G^-1: modal coordinates from the two strains."""
+    G = np.asarray(G, dtype=float)
+    if abs(np.linalg.det(G)) < 1e-12 * max(1.0, np.abs(G).max() ** 2):
+        raise ValueError("the gauges cannot separate the two modes (singular gauge matrix)")
+    return np.linalg.inv(G)
+
+
+class StrainGauges:
+    def __init__(self, G: np.ndarray, config: StrainConfig | None = None, noise: GaussianNoise | None = None):
+        self.cfg = config or StrainConfig()
+        G = np.asarray(G, dtype=float)
+        if G.shape != (2, 2):
+            raise ValueError("gauge matrix must be 2 x 2")
+        self.g = (float(G[0, 0]), float(G[0, 1]), float(G[1, 0]), float(G[1, 1]))
+        self.noise = noise
+        self.emcy_out: list[Emcy] = []
+        self.reset()
+
+    def reset(self) -> None:
+        self.status = "OK"
+        self.fault_injected = False
+
+    def _one(self, e: float) -> tuple[float, bool]:
+        cfg = self.cfg
+        if self.noise is not None and cfg.noise_sigma > 0:
+            e = e + cfg.noise_sigma * self.noise.next()
+        v = round(e / cfg.resolution) * cfg.resolution
+        if v > cfg.range_strain:
+            return cfg.range_strain, True
+        if v < -cfg.range_strain:
+            return -cfg.range_strain, True
+        return v, False
+
+    def true_strain(self, p1: float, p2: float) -> tuple[float, float]:
+        g = self.g
+        return g[0] * p1 + g[1] * p2, g[2] * p1 + g[3] * p2
+
+    def sample(self, p1: float, p2: float, t: float) -> tuple[float, float, str]:
+        e1, e2 = self.true_strain(p1, p2)
+        a, over_a = self._one(e1)
+        b, over_b = self._one(e2)
+        status = "FAULT" if self.fault_injected else ("OVER_RANGE" if over_a or over_b else "OK")
+        if status != self.status:
+            if status == "OK":
+                self.emcy_out.append(Emcy(t, "ERROR_RESET", "NO_ERROR"))
+            else:
+                self.emcy_out.append(Emcy(t, "SENSOR" if status == "FAULT" else "SENSOR_OUT_OF_RANGE",
+                                          "MANUFACTURER", 1 if over_a else 2))
+        self.status = status
+        return a, b, status
+
+    def set_fault(self, active: bool) -> None:
+        self.fault_injected = bool(active)
+
+
+class StrainNode(CanopenNode):
+    def __init__(self, name: str, db, node_id: int, G: np.ndarray, config: StrainConfig | None = None,
+                 noise: GaussianNoise | None = None):
+        config = config or StrainConfig()
+        super().__init__(name, db, node_id, config)
+        self.dev = StrainGauges(G, config, noise)
+        self.msg = name
+        self.id_tpdo = self.codec.frame_id(name)
+        self.q1 = signal_quant(db, name, "Strain1")
+        self.q2 = signal_quant(db, name, "Strain2")
+        self.status_table = value_table(db, name, "Status")
+
+    def reset_application(self, t: float) -> None:
+        self.dev.reset()
+
+    def sample(self, p1: float, p2: float, t: float) -> tuple[int, float, float]:
+        a, b, status = self.dev.sample(p1, p2, t)
+        self.emit(self.dev.emcy_out)
+        return self.status_table.code(status), self.q1(a), self.q2(b)
+
+    def frame(self, values) -> tuple[int, bytes]:
+        return (self.id_tpdo, self.codec.encode(self.msg, values))

@@ -1,0 +1,212 @@
+"""In-process closed loop: the controller around the plant, no bus (`--transport direct`).
+
+Per substep k (the same order as on the bus in lockstep):
+  1. the sensors sample the plant at t_k (sample-and-hold on the bus schedule's substeps,
+     quantised like the devices);
+  2. the controller computes its setpoints from that measurement;
+  3. the valve amplifiers apply the setpoint received during substep k-1 (synchronous
+     RPDO semantics), through their current loop, and the plant advances to t_{k+1}.
+Ground truth is recorded every substep for the metrics.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from hdfra_rt.config.controller import ControllerConfig, load_controller_config
+from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
+from hdfra_rt.io_types_py import FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
+
+from .metrics import disturbance_error_ratio, tracking_metrics
+from .plant.model import Plant
+from .plant.params import PlantParams, load_plant_params
+from .scenarios import Scenario
+from .trajectory import reference_table
+
+SETTLE_S = 1.0
+
+
+@dataclass
+class SensorModel:
+    """Sample-and-hold sensors on the default bus schedule (see hdfra_rt/can/schedule.py):
+    pressures on even substeps, strains on odd ones, encoders once per major cycle at
+    substep 1; quantised at the DBC resolutions; pressure/strain noise seeded."""
+
+    substeps: int = 10
+    counts_per_rev: int = 2**20
+    pressure_lsb_pa: float = 500.0
+    pressure_noise_pa: float = 2000.0
+    strain_lsb: float = 1e-7
+    strain_noise: float = 2e-8
+    gauge_positions_m: tuple[float, float] = (0.6, 3.0)
+    half_depth_m: float = 0.1
+    seed: int = 0
+    ideal: bool = False          # every quantity every substep, unquantised (analysis only)
+    encoder_every: int = 0       # substeps between encoder samples (0: once per major cycle)
+    encoder_phase: int = 1
+    pressure_every: int = 2
+    pressure_phase: int = 0
+    strain_every: int = 2
+    strain_phase: int = 1
+
+    def __post_init__(self):
+        self.rng = np.random.default_rng(self.seed + 7919)
+        self.pos = np.zeros(3)
+        self.pa = np.zeros(3)
+        self.pb = np.zeros(3)
+        self.strain = np.zeros(2)
+
+    def attach(self, plant: Plant) -> None:
+        from hdfra_rt.core.beam import ModalShapes
+
+        shapes = ModalShapes.pinned_free(plant.params["arm.link3_length_m"])
+        self.curv = self.half_depth_m * shapes.phi_dd(np.asarray(self.gauge_positions_m)).T   # (2 gauges, 2 modes)
+
+    def sample(self, plant: Plant, k: int) -> int:
+        sim = plant.sim
+        fresh = 0
+        q = sim.q
+        pa, pb = sim.pressures
+        if self.ideal:
+            self.pos[:] = q[:3]
+            self.pa[:], self.pb[:] = pa, pb
+            self.strain[:] = self.curv @ q[3:5]
+            return FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS
+        enc_every = self.encoder_every or self.substeps
+        if k % enc_every == self.encoder_phase % enc_every:
+            lsb = 2 * math.pi / self.counts_per_rev
+            self.pos[:] = np.round(q[:3] / lsb) * lsb
+            fresh |= FRESH_ENCODERS
+        if k % self.pressure_every == self.pressure_phase % self.pressure_every:
+            n = self.rng.normal(0.0, self.pressure_noise_pa, size=6)
+            self.pa[:] = np.round((pa + n[:3]) / self.pressure_lsb_pa) * self.pressure_lsb_pa
+            self.pb[:] = np.round((pb + n[3:]) / self.pressure_lsb_pa) * self.pressure_lsb_pa
+            fresh |= FRESH_PRESSURES
+        if k % self.strain_every == self.strain_phase % self.strain_every:
+            n = self.rng.normal(0.0, self.strain_noise, size=2)
+            self.strain[:] = np.round((self.curv @ q[3:5] + n) / self.strain_lsb) * self.strain_lsb
+            fresh |= FRESH_STRAINS
+        return fresh
+
+
+@dataclass
+class ValveAmplifiers:
+    """Synchronous setpoints and a first-order current loop (tau 1 ms), clamped."""
+
+    substep_s: float
+    tau_s: float = 0.001
+    limit_a: float = 0.1
+    pending: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    actual: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def on_sync(self) -> np.ndarray:
+        """At SYNC: the setpoint received in the last substep takes effect; returns the
+        mean actual current over the coming substep (exact for the first-order loop)."""
+        target = np.clip(self.pending, -self.limit_a, self.limit_a)
+        a = math.exp(-self.substep_s / self.tau_s)
+        start = self.actual.copy()
+        self.actual = target + (start - target) * a
+        # average of the exponential approach over the interval
+        return target + (start - target) * (1 - a) * self.tau_s / self.substep_s
+
+
+@dataclass
+class RunResult:
+    summary: dict
+    t: np.ndarray
+    gamma: np.ndarray
+    gamma_d: np.ndarray
+    current: np.ndarray
+    diag: np.ndarray
+    x3_true: np.ndarray
+    modal: np.ndarray
+    d_acc: np.ndarray
+
+
+def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantParams | None = None,
+               ctrl_cfg: ControllerConfig | None = None, trajectory=None, duration_s: float | None = None,
+               sensors: SensorModel | None = None, progress: Callable[[float], None] | None = None) -> RunResult:
+    plant_params = plant_params or load_plant_params()
+    ctrl_cfg = ctrl_cfg or load_controller_config()
+    duration = float(duration_s if duration_s is not None else scenario.duration_s)
+    h = ctrl_cfg.substep_s
+    n = int(round(duration / h))
+    plant = Plant(plant_params)
+    rest = plant.reset(scenario.gamma0)
+    sensors = sensors or SensorModel(substeps=ctrl_cfg.substeps, seed=scenario.seed,
+                                     gauge_positions_m=tuple(ctrl_cfg["nominal.gauge_positions_m"]),
+                                     half_depth_m=plant_params["arm.link3_half_depth_m"])
+    sensors.attach(plant)
+    amps = ValveAmplifiers(h)
+    amps.actual[:] = rest.hold_current_a
+    amps.pending[:] = rest.hold_current_a
+
+    table = reference_table(trajectory or scenario.trajectory, duration + 2 * h, h)
+    ctrl = make_controller(controller_name, ctrl_cfg)
+    ctrl.set_reference(table, h)
+
+    t = np.arange(1, n + 1) * h
+    gamma = np.empty((n, 3))
+    current = np.empty((n, 3))
+    diag = np.empty((n, DIAG_SIZE))
+    x3_true = np.empty((n, 3))
+    modal = np.empty((n, 2))
+    d_acc_log = np.empty((n, 3))
+    cur = np.zeros(3)
+    sl = diag_slices()
+    sim = plant.sim
+    wall0 = time.perf_counter()
+    fresh = sensors.sample(plant, 0)
+    ctrl.activate({"joint_pos_rad": sensors.pos, "p_a_pa": sensors.pa, "p_b_pa": sensors.pb,
+                   "strain": sensors.strain, "fresh_mask": fresh})
+    status_any = 0
+    for k in range(n):
+        if k > 0:
+            fresh = sensors.sample(plant, k)
+        status_any |= ctrl.step_arrays(sensors.pos, sensors.pa, sensors.pb, sensors.strain, fresh, cur)
+        ctrl.diag_into(diag[k])
+        i_eff = amps.on_sync()
+        amps.pending[:] = cur
+        d_acc, d_rate = scenario.disturbance(k * h, k)
+        sim.set_disturbance(d_acc, d_rate)
+        # true SRS lumped disturbance: actual joint acceleration minus the commanded one
+        acc_true = sim.derivative(sim.get_state(), i_eff)[5:8]
+        x3_true[k] = acc_true - diag[k, sl["nu"]]
+        sim.step(i_eff, h)
+        gamma[k] = sim.q[:3]
+        modal[k] = sim.q[3:5]
+        current[k] = cur
+        d_acc_log[k] = d_acc
+        if progress and k % 500 == 0:
+            progress(k / n)
+    wall = time.perf_counter() - wall0
+    gamma_d = table[1:n + 1, :, 0]
+    metrics = tracking_metrics(t, gamma, gamma_d, current, SETTLE_S)
+    summary = {
+        "controller": controller_name,
+        "scenario": scenario.name,
+        "transport": "direct",
+        "mode": "lockstep",
+        "duration_s": duration,
+        "major_period_s": ctrl_cfg.major_period_s,
+        "substeps": ctrl_cfg.substeps,
+        "seed": scenario.seed,
+        "metrics": metrics,
+        "observer": {},
+        "wall_s": wall,
+        "controller_status_bits": int(status_any),
+    }
+    if controller_name == "cc":
+        # compare at the SRS samples (the estimate is held between them), t >= 1 s, both
+        # low-passed at 5 Hz: the slow (SRS) time scale of the singular perturbation
+        est = diag[:, sl["x3_hat"]]
+        summary["observer"] = {
+            "disturbance_error_ratio": disturbance_error_ratio(t, est, x3_true, SETTLE_S, band_hz=5.0, dt=h),
+            "disturbance_error_ratio_unfiltered": disturbance_error_ratio(t, est, x3_true, SETTLE_S),
+            "band_hz": 5.0,
+        }
+    return RunResult(summary, t, gamma, gamma_d, current, diag, x3_true, modal, d_acc_log)

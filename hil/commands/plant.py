@@ -1,0 +1,101 @@
+"""`hdfra-hil plant --bus SPEC --mode lockstep|realtime --scenario NAME ...`.
+
+Runs the plant simulator (physics + the ten device firmware models) on a CAN bus until
+the controller stops sending SYNC (``--sync-timeout``), ``--duration`` elapses, or
+Ctrl-C / SIGTERM; the ground truth is saved to ``--truth`` in every case. On
+``socketcan:vcan0`` this is the separate plant process; on ``virtual:...`` it must run
+in the controller's process (python-can's virtual bus is in-process only), e.g. from a
+thread (tests do exactly that with ``hil.cli.main``).
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+
+from hdfra_rt.cli_common import write_json
+from hdfra_rt.errors import UserError
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "plant",
+        help="run the plant simulator (physics + device models) on a CAN bus",
+        description="Simulate the arm and its field devices (valve amplifiers, encoders, pressure "
+                    "transducers, strain-gauge node) on a CAN bus, answering the controller's SYNC "
+                    "with the frames of can_dbc/hdfra.dbc on the bus schedule.",
+    )
+    p.add_argument("--bus", required=True, metavar="SPEC",
+                   help="bus spec, e.g. socketcan:vcan0 or virtual:hdfra (in-process only)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: one substep per SYNC (deterministic); realtime: wall clock")
+    p.add_argument("--scenario", default="paper-nominal", metavar="NAME",
+                   help="scenario (hil.scenarios; default paper-nominal)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed of the devices (and the scenario)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S simulated seconds (lockstep) or wall seconds (realtime)")
+    p.add_argument("--plant", metavar="FILE", help="plant parameter file (default hil/plant/default_plant.toml)")
+    p.add_argument("--set", dest="set_", metavar="KEY=VALUE", action="append", default=[],
+                   help="override one plant parameter (repeatable)")
+    p.add_argument("--truth", metavar="PATH", help="save the ground truth here (.npz)")
+    p.add_argument("--substeps", type=int, default=10, metavar="N", help="substeps per major cycle (default 10)")
+    p.add_argument("--major-period-ms", type=float, default=10.0, metavar="MS",
+                   help="major cycle period (default 10 ms)")
+    p.add_argument("--sync-timeout", type=float, default=2.0, metavar="S",
+                   help="exit when no SYNC arrived for S seconds of wall time (default 2)")
+    p.add_argument("--start-timeout", type=float, default=None, metavar="S",
+                   help="exit if the first SYNC does not arrive within S seconds (default: wait)")
+    p.add_argument("--capture", metavar="PATH", help="log every frame (candump .log, .asc, .blf by suffix)")
+    p.add_argument("--json", metavar="PATH", help="write the run summary as JSON ('-' = stdout)")
+    p.add_argument("--quiet", action="store_true", help="no summary line")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hdfra_rt.config.schema import parse_set_option
+    from hil.plant.params import load_plant_params
+    from hil.plant_sim import PlantSimulator, get_scenario
+
+    if args.substeps < 1 or not args.major_period_ms > 0:
+        raise UserError("--substeps must be >= 1 and --major-period-ms > 0")
+    if args.duration is not None and not args.duration > 0:
+        raise UserError("--duration must be > 0")
+    overrides = dict(parse_set_option(s) for s in args.set_)
+    params = load_plant_params(args.plant, overrides or None)
+    scenario = get_scenario(args.scenario, args.seed)
+    sim = PlantSimulator(args.bus, params, scenario, args.mode, args.seed,
+                         major_period_s=args.major_period_ms / 1000.0, substeps=args.substeps,
+                         duration_s=args.duration, sync_timeout_s=args.sync_timeout,
+                         start_timeout_s=args.start_timeout, record_frames=False,
+                         capture=args.capture, truth_path=args.truth)
+    restore = _install_sigterm(sim)
+    try:
+        summary = sim.run()
+    except KeyboardInterrupt:
+        sim.close()                     # run() already saved the truth on its way out
+        summary = dict(sim.summary, end_reason="interrupted")
+    finally:
+        restore()
+    if not args.quiet:
+        print(f"plant {summary['mode']}: {summary['syncs']} SYNCs, {summary['sim_time_s']:.3f} s simulated in "
+              f"{summary['wall_s']:.2f} s, {summary['frames_sent']} frames sent, {summary['frames_received']} "
+              f"received, end: {summary['end_reason']}, valves {'/'.join(summary['valve_states'])}"
+              + (f", truth {args.truth}" if args.truth else ""), file=sys.stderr)
+    write_json(args.json, summary)
+    return 0
+
+
+def _install_sigterm(sim):
+    """SIGTERM stops the loop (the truth is saved on the way out). Only the main thread
+    may install handlers; elsewhere (tests running the command in a thread) skip."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    old = signal.getsignal(signal.SIGTERM)
+
+    def handler(signum, frame):  # noqa: ARG001
+        sim.end_reason = "SIGTERM"
+        sim.stop()
+
+    signal.signal(signal.SIGTERM, handler)
+    return lambda: signal.signal(signal.SIGTERM, old)

@@ -1,0 +1,53 @@
+"""Tracking and effort metrics of the paper's section 5, computed from ground truth.
+
+RMSE      sqrt(mean(e^2))                      (true root mean square)
+MAE       mean(|e|)                            (what the paper's printed "RMSE" formula computes)
+IATER     integral |de/dt| dt = total variation of e
+IAOCD     integral |dI/dt| dt = total variation of the valve current
+Error e = gamma - gamma_d against the desired trajectory itself (not the TD output).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _tv(x: np.ndarray) -> np.ndarray:
+    return np.abs(np.diff(x, axis=0)).sum(axis=0)
+
+
+def tracking_metrics(t: np.ndarray, gamma: np.ndarray, gamma_d: np.ndarray, current: np.ndarray,
+                     settle_s: float = 1.0) -> dict:
+    e = gamma - gamma_d
+    ss = t >= settle_s - 1e-12
+    out = {
+        "rmse_rad": np.sqrt(np.mean(e**2, axis=0)),
+        "mae_rad": np.mean(np.abs(e), axis=0),
+        "iater": _tv(e),
+        "iaocd": _tv(current),
+        "rmse_ss_rad": np.sqrt(np.mean(e[ss] ** 2, axis=0)),
+        "mae_ss_rad": np.mean(np.abs(e[ss]), axis=0),
+        "max_abs_error_ss_rad": np.max(np.abs(e[ss]), axis=0),
+        "iater_ss": _tv(e[ss]),
+        "iaocd_ss": _tv(current[ss]),
+    }
+    return {k: [float(x) for x in v] for k, v in out.items()}
+
+
+def lowpass(x: np.ndarray, dt: float, fc_hz: float) -> np.ndarray:
+    """Zero-phase 2nd-order Butterworth low-pass along axis 0."""
+    from scipy.signal import butter, filtfilt
+
+    b, a = butter(2, fc_hz / (0.5 / dt))
+    return filtfilt(b, a, x, axis=0)
+
+
+def disturbance_error_ratio(t, estimate, truth, settle_s=1.0, band_hz=None, dt=None) -> list[float]:
+    """RMS(estimate - truth) / RMS(truth) per joint over t >= settle_s (optionally both
+    low-passed at band_hz, the SRS time scale)."""
+    est, tru = np.asarray(estimate), np.asarray(truth)
+    if band_hz:
+        est, tru = lowpass(est, dt, band_hz), lowpass(tru, dt, band_hz)
+    ss = t >= settle_s
+    num = np.sqrt(np.mean((est[ss] - tru[ss]) ** 2, axis=0))
+    den = np.sqrt(np.mean(tru[ss] ** 2, axis=0))
+    return [float(n / d) if d > 0 else float("nan") for n, d in zip(num, den)]

@@ -1,0 +1,60 @@
+"""Scenarios of the paper's section 5 (and a registry for more).
+
+A scenario fixes the desired trajectory, the initial joint angles, the duration and the
+injected lumped uncertainties d (SRS, joint acceleration, rad/s^2) and d1 (FHS, actuator
+torque rate, N m/s), eq. (72) of the paper:
+    d = d1 = [0.001 sin(t) w1, 0.0001 cos(t) w2, 0.0001 cos(t) w3],
+w_i white noise of amplitude 1: uniform on [-1, 1], drawn every sampling period (10 ms)
+from a seeded generator and held in between.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from hdfra_rt.errors import UserError
+
+PAPER_TRAJECTORY = ("cos(2*t)", "0.8*sin(1.5*t)", "0.3*sin(1.2*t)")
+PAPER_DURATION_S = 10.0
+D_AMPLITUDE = (1e-3, 1e-4, 1e-4)
+
+
+@dataclass
+class Scenario:
+    name: str
+    trajectory: tuple[str, str, str] = PAPER_TRAJECTORY
+    duration_s: float = PAPER_DURATION_S
+    gamma0: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    disturbed: bool = False
+    seed: int = 0
+    sample_period_s: float = 0.01
+    _noise: np.ndarray | None = field(default=None, repr=False)
+
+    def _draw(self, n: int) -> np.ndarray:
+        if self._noise is None or self._noise.shape[0] < n:
+            rng = np.random.default_rng(self.seed)
+            self._noise = rng.uniform(-1.0, 1.0, size=(max(n, 1), 2, 3))
+        return self._noise
+
+    def disturbance(self, t_s: float, k: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(d_acc[3] rad/s^2, d_torque_rate[3] N m/s) at time t (held per sample)."""
+        if not self.disturbed:
+            return np.zeros(3), np.zeros(3)
+        i = int(math.floor(t_s / self.sample_period_s + 1e-9))
+        w = self._draw(int(self.duration_s / self.sample_period_s) + 2)[min(i, self._noise.shape[0] - 1)]
+        shape = np.array([math.sin(t_s), math.cos(t_s), math.cos(t_s)]) * np.asarray(D_AMPLITUDE)
+        return shape * w[0], shape * w[1]
+
+
+def get_scenario(name: str, seed: int = 0) -> Scenario:
+    if name == "paper-nominal":
+        return Scenario(name, disturbed=False, seed=seed)
+    if name == "paper-disturbed":
+        return Scenario(name, disturbed=True, seed=seed)
+    raise UserError(f"unknown scenario {name!r}; choose paper-nominal or paper-disturbed")
+
+
+SCENARIOS = ("paper-nominal", "paper-disturbed")

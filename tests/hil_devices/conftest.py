@@ -1,0 +1,146 @@
+"""Fixtures of the device-model and plant-simulator tests.
+
+Bus tests take their bus from ``HDFRA_TEST_BUS`` (default: a fresh ``virtual:`` channel
+per test; the simulator then runs in a thread of the test process).
+"""
+from __future__ import annotations
+
+import os
+import time
+import uuid
+
+import pytest
+
+pytest.importorskip("hdfra_rt.can.codec", reason="compiled codec not built")
+pytest.importorskip("hil.plant.integrator", reason="compiled plant not built")
+
+
+@pytest.fixture(scope="session")
+def db():
+    from hdfra_rt.can.dbc import load_dbc
+
+    return load_dbc()
+
+
+@pytest.fixture(scope="session")
+def cantools_db():
+    """The DBC loaded by cantools directly (independent of hdfra_rt.can.dbc)."""
+    import cantools
+
+    from hdfra_rt.can.dbc import DBC_PATH
+
+    return cantools.database.load_file(str(DBC_PATH), database_format="dbc", strict=True)
+
+
+@pytest.fixture(scope="session")
+def plant_params():
+    from hil.plant.params import load_plant_params
+
+    return load_plant_params()
+
+
+@pytest.fixture(scope="session")
+def node_ids(db):
+    from hdfra_rt.can.dbc import node_ids as ids
+
+    return ids(db)
+
+
+def fresh_bus_spec() -> str:
+    return os.environ.get("HDFRA_TEST_BUS") or f"virtual:hdfra-hil-{uuid.uuid4().hex[:8]}"
+
+
+@pytest.fixture
+def bus_spec() -> str:
+    return fresh_bus_spec()
+
+
+class ControllerSide:
+    """The controller's end of the bus, reduced to what the tests need: NMT, control
+    words, SYNC + setpoints, and collecting the answers to one SYNC."""
+
+    def __init__(self, spec: str):
+        from hdfra_rt.can.bus import open_bus
+        from hdfra_rt.can.codec import Codec
+        from firmware_model.signals import value_table
+
+        self.bus = open_bus(spec)
+        self.codec = Codec(node="Controller")
+        self.rx = Codec(node="Controller")          # checks CRC / counters of what arrives
+        db = self.codec.db
+        self.cw = value_table(db, "ValveControlWords", "ControlWordJ1")
+        self.nmt_cmd = value_table(db, "Nmt", "Command")
+        self.n = 0
+
+    def send(self, name: str, values) -> None:
+        assert self.bus.send_frame(self.codec.frame_id(name), self.codec.encode(name, values))
+
+    def nmt(self, command: str = "START", node: int = 0) -> None:
+        self.send("Nmt", {"Command": self.nmt_cmd.code(command), "NodeId": node})
+
+    def control_words(self, words=("DEVICE_MODE_ACTIVE",) * 3) -> None:
+        self.send("ValveControlWords", [self.cw.code(w) for w in words])
+
+    def heartbeat(self) -> None:
+        self.send("HeartbeatController", {"NmtState": 5})
+
+    def estop(self, active: bool, reason: int = 1) -> None:
+        self.send("EStop", {"Active": int(active), "Reason": reason})
+
+    def sync(self, setpoints=(0.0, 0.0, 0.0), expected: int | None = None, quiet_s: float = 0.003,
+             timeout_s: float = 1.0):
+        """SYNC n (counter n % 240 + 1), then the setpoints; returns the frames received
+        until ``expected`` arrived and the bus stayed quiet for ``quiet_s`` (or, without
+        ``expected``, until the first quiet gap after at least one frame / timeout)."""
+        self.send("Sync", [self.n % 240 + 1])
+        if setpoints is not None:
+            self.send("ValveSetpoints", list(setpoints))
+        self.n += 1
+        return self.collect(expected, quiet_s, timeout_s)
+
+    def collect(self, expected: int | None = None, quiet_s: float = 0.003, timeout_s: float = 1.0):
+        out = []
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            m = self.bus.bus.recv(quiet_s)
+            if m is None:
+                if expected is None and out:
+                    break
+                if expected is not None and len(out) >= expected:
+                    break
+                continue
+            out.append(m)
+        return out
+
+    def drain(self, wait_s: float = 0.05):
+        time.sleep(wait_s)
+        return self.bus.drain(1000)
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+@pytest.fixture
+def controller_factory():
+    made = []
+
+    def make(spec):
+        c = ControllerSide(spec)
+        made.append(c)
+        return c
+
+    yield make
+    for c in made:
+        c.close()
+
+
+def expected_ids(schedule, db, n: int, heartbeat_period_substeps: int = 100) -> list[int]:
+    """Frame ids the devices must send after SYNC n (counter n % 240 + 1) in lockstep,
+    when every node is OPERATIONAL and no fault occurs: the sync TPDOs due in substep
+    k = n (schedule order), then the heartbeats of the 10 nodes when their 100 ms timer
+    expires (node time n * substep)."""
+    ids = [db.get_message_by_name(name).frame_id for name in schedule.due(n % 240, trigger="sync")]
+    if n > 0 and n % heartbeat_period_substeps == 0:
+        ids += sorted(m.frame_id for m in db.messages
+                      if m.name.startswith("Heartbeat") and m.name != "HeartbeatController")
+    return ids

@@ -1,0 +1,45 @@
+"""`hdfra-hil bench --section plant`: the fixed-step plant runs >= 50x real time."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hil.bench_plant import run_plant_bench
+from hil.cli import main
+
+
+def test_fixed_step_plant_at_least_50x_real_time():
+    r = run_plant_bench(duration_s=10.0, ivp_duration_s=0.1, repeats=3)
+    assert r["wall_s"] <= 0.2, f"10 s of arm took {r['wall_s']:.3f} s (realtime factor {r['realtime_factor']:.1f})"
+    assert r["realtime_factor"] >= 50.0 and r["meets_target"]
+    assert r["solve_ivp_ratio"] > 10.0
+    assert max(r["solve_ivp_max_joint_diff_rad"]) < 1e-6
+
+
+def test_cli_sections_and_json(tmp_path, capsys):
+    path = tmp_path / "b.json"
+    assert main(["bench", "--quick", "--json", str(path)]) == 0
+    d = json.loads(path.read_text())
+    assert {"plant", "hil"} <= set(d)
+    assert d["plant"]["realtime_factor"] > 0 and d["plant"]["solve_ivp_ratio"] > 0
+    assert isinstance(d["hil"], dict)         # {"error": ...} until hil.bench_hil exists
+    out = capsys.readouterr().out
+    assert "[plant]" in out and "realtime factor" in out and "solve_ivp ratio" in out
+
+
+def test_missing_section_is_an_error_entry(monkeypatch, tmp_path):
+    from hil.commands import bench
+
+    monkeypatch.setitem(bench.SECTIONS, "hil", ("hil.no_such_module", "run_hil_bench", "format_hil"))
+    path = tmp_path / "b.json"
+    assert main(["bench", "--section", "hil", "--json", str(path)]) == 0
+    d = json.loads(path.read_text())
+    assert set(d["hil"]) == {"error"} and "no_such_module" in d["hil"]["error"]
+
+
+def test_bench_bad_plant_file_is_a_user_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[arm]\nlink1_length_m = 'x'\n")
+    assert main(["bench", "--section", "plant", "--plant", str(bad)]) == 2
+    assert capsys.readouterr().err.strip().startswith(f"error: {bad}: arm.link1_length_m")
