@@ -144,3 +144,40 @@ def expected_ids(schedule, db, n: int, heartbeat_period_substeps: int = 100) -> 
         ids += sorted(m.frame_id for m in db.messages
                       if m.name.startswith("Heartbeat") and m.name != "HeartbeatController")
     return ids
+
+
+DEVICE_NODES = {"ValveJ1", "ValveJ2", "ValveJ3", "EncoderJ1", "EncoderJ2", "EncoderJ3",
+                "PressureJ1", "PressureJ2", "PressureJ3", "StrainL3"}
+
+
+def check_answers(frames, n: int, schedule, cantools_db, rx_codec) -> None:
+    """The frames answering SYNC n are exactly the expected ones, in order, each a valid
+    DBC frame of a device (cantools decodes it with its declared length) whose CRC and
+    alive counter the controller's codec accepts, with the same values cantools reads."""
+    ids = [m.arbitration_id for m in frames]
+    assert ids == expected_ids(schedule, cantools_db, n), f"SYNC {n}: {[hex(i) for i in ids]}"
+    for m in frames:
+        msg = cantools_db.get_message_by_frame_id(m.arbitration_id)
+        assert set(msg.senders) <= DEVICE_NODES and msg.senders, msg.name
+        assert len(m.data) == msg.length and not m.is_extended_id
+        ref = cantools_db.decode_message(m.arbitration_id, bytes(m.data), decode_choices=False)
+        d = rx_codec.decode(m.arbitration_id, bytes(m.data))
+        assert d.status == 0, f"{msg.name}: {d.reason}"
+        for name, v in d.values.items():
+            assert v == pytest.approx(ref[name], rel=1e-12, abs=1e-12), (msg.name, name)
+
+
+def wait_boot_up(ctl: "ControllerSide", cantools_db, timeout_s: float = 10.0) -> list:
+    """The 10 boot-up heartbeats (NmtState BOOT_UP = 0)."""
+    got = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < 10 and time.monotonic() < deadline:
+        m = ctl.bus.bus.recv(0.05)
+        if m is not None:
+            got.append(m)
+    for m in got:
+        msg = cantools_db.get_message_by_frame_id(m.arbitration_id)
+        assert msg.name.startswith("Heartbeat")
+        assert cantools_db.decode_message(m.arbitration_id, bytes(m.data), decode_choices=True)["NmtState"] == "BOOT_UP"
+        assert ctl.rx.decode(m.arbitration_id, bytes(m.data)).status == 0
+    return got

@@ -1,0 +1,62 @@
+"""`hdfra-hil run`: one closed-loop case, with the result contract as JSON.
+
+    hdfra-hil run --transport direct --controller cc --scenario paper-nominal --json -
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+from hdfra_rt.cli_common import write_json
+
+from ..harness import run_case
+from ..options import add_common, check_duration, load_configs
+from ..progress import Progress
+from ..scenarios import SCENARIOS
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser("run", help="run one controller on one scenario (direct, virtual or socketcan)")
+    p.add_argument("--controller", choices=("cc", "adrc", "pid"), default="cc")
+    p.add_argument("--scenario", choices=SCENARIOS, default="paper-nominal")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default 10)")
+    p.add_argument("--trajectory", metavar="EXPR|FILE",
+                   help="three expressions of t separated by ';' (e.g. 'cos(2*t);0.8*sin(1.5*t);0') "
+                        "or a CSV of t and three angles (rad)")
+    p.add_argument("--json", metavar="PATH", help="write the result object ('-' = stdout)")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="inject a fault (bus transports), e.g. drop:0.05 or encoder-timeout:J2@2.0s; repeatable")
+    add_common(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    plant, ctrl = load_configs(args)
+    duration = check_duration(args.duration)
+    bar = Progress(f"{args.controller}/{args.scenario}", enabled=not args.no_progress and args.json != "-")
+    result = run_case(args.controller, args.scenario, transport=args.transport, mode=args.mode,
+                      plant_params=plant, ctrl_cfg=ctrl, trajectory=args.trajectory, duration_s=duration,
+                      seed=args.seed, channel=args.channel, capture=args.capture,
+                      rt_priority=args.rt_priority, faults=args.fault or None, progress=bar.update)
+    bar.close()
+    summary = result.summary
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        np.savez_compressed(os.path.join(args.out, f"{args.controller}_{args.scenario}.npz"), t=result.t,
+                            gamma=result.gamma, gamma_d=result.gamma_d, current=result.current,
+                            diag=result.diag, x3_true=result.x3_true, modal=result.modal)
+        from ..report import plot_results
+
+        summary["plots"] = plot_results({(args.scenario, args.controller): result}, args.out)
+    write_json(args.json, summary)
+    if args.json != "-":
+        m = summary["metrics"]
+        print(f"{args.controller} on {args.scenario} over {args.transport} ({summary['duration_s']:g} s):")
+        for key in ("rmse_ss_rad", "mae_ss_rad", "max_abs_error_ss_rad", "iater_ss", "iaocd_ss", "rmse_rad"):
+            print(f"  {key:<22}" + "  ".join(f"{x:.3e}" for x in m[key]))
+        if summary.get("observer"):
+            print("  observer error ratio  " + "  ".join(f"{x:.3f}" for x in summary["observer"]["disturbance_error_ratio"]))
+    return 0

@@ -1,0 +1,27 @@
+"""One entry point for a closed-loop case over any transport (direct, virtual, socketcan)."""
+from __future__ import annotations
+
+from hdfra_rt.errors import UserError
+
+from .closed_loop import run_direct
+from .scenarios import get_scenario
+
+
+def run_case(controller: str, scenario_name: str, *, transport: str = "direct", mode: str = "lockstep",
+             plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, seed: int = 0,
+             channel: str | None = None, capture: str | None = None, rt_priority: int | None = None,
+             faults=None, progress=None):
+    scenario = get_scenario(scenario_name, seed)
+    if transport == "direct":
+        if mode != "lockstep":
+            raise UserError("--transport direct runs in lockstep only (there is no clock to follow)")
+        if capture:
+            raise UserError("--capture needs a bus transport (virtual or socketcan)")
+        return run_direct(controller, scenario, plant_params, ctrl_cfg, trajectory, duration_s, progress=progress)
+    try:
+        from .bus_harness import run_bus
+    except ImportError as exc:  # pragma: no cover - shipped together
+        raise UserError(f"bus transport unavailable: {exc}") from None
+    return run_bus(controller, scenario, transport=transport, mode=mode, plant_params=plant_params,
+                   ctrl_cfg=ctrl_cfg, trajectory=trajectory, duration_s=duration_s, channel=channel,
+                   capture=capture, rt_priority=rt_priority, faults=faults, progress=progress)

@@ -1,0 +1,253 @@
+"""The plant simulator on a bus (in-process: a thread on python-can's virtual bus)."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from .conftest import check_answers, wait_boot_up
+
+DT = 1e-3
+
+
+@pytest.fixture
+def start_sim(plant_params):
+    sims = []
+
+    def start(spec, **kw):
+        from hil.plant_sim import PlantSimulator
+
+        kw.setdefault("sync_timeout_s", 5.0)
+        sim = PlantSimulator(spec, plant_params, kw.pop("scenario", None), kw.pop("mode", "lockstep"),
+                             kw.pop("seed", 0), **kw)
+        sims.append(sim)
+        return sim.start()
+
+    yield start
+    for s in sims:
+        s.stop()
+        s.join(10.0)
+
+
+def enable(ctl):
+    ctl.nmt("START")
+    ctl.control_words(("DEVICE_MODE_ACTIVE",) * 3)
+
+
+def test_answers_every_sync_with_the_expected_frames(bus_spec, controller_factory, start_sim, cantools_db):
+    ctl = controller_factory(bus_spec)
+    sim = start_sim(bus_spec)
+    assert len(wait_boot_up(ctl, cantools_db)) == 10
+    enable(ctl)
+    sched = sim.devices.schedule
+    for n in range(205):
+        frames = ctl.sync((0.001, -0.002, 0.0), expected=len(_exp(sched, cantools_db, n)))
+        check_answers(frames, n, sched, cantools_db, ctl.rx)
+    assert sim.devices.valve_states == ("DEVICE_MODE_ACTIVE",) * 3
+    assert sim.devices.emcy_log() == []
+
+
+def _exp(sched, db, n):
+    from .conftest import expected_ids
+
+    return expected_ids(sched, db, n)
+
+
+def _scripted_run(spec, controller_factory, start_sim, seed, n_sync=260):
+    ctl = controller_factory(spec)
+    sim = start_sim(spec, seed=seed)
+    wait_boot_up(ctl, sim.devices.db)
+    enable(ctl)
+    received = []
+    for n in range(n_sync):
+        u = (0.01 * np.sin(0.03 * n), 0.012 if n < 150 else -0.012, 0.004)
+        frames = ctl.sync(u, expected=len(_exp(sim.devices.schedule, sim.devices.db, n)))
+        received.append([(m.arbitration_id, bytes(m.data)) for m in frames])
+    sim.stop()
+    sim.join(10.0)
+    return sim, received
+
+
+def test_lockstep_same_seed_gives_an_identical_frame_log(controller_factory, start_sim):
+    from .conftest import fresh_bus_spec
+
+    a, rx_a = _scripted_run(fresh_bus_spec(), controller_factory, start_sim, seed=42)
+    b, rx_b = _scripted_run(fresh_bus_spec(), controller_factory, start_sim, seed=42)
+    assert len(a.frame_log) > 600
+    assert a.frame_log == b.frame_log
+    assert rx_a == rx_b
+    ta, tb = a.ground_truth(), b.ground_truth()
+    for key in ta:
+        np.testing.assert_array_equal(ta[key], tb[key], err_msg=key)
+    c, _ = _scripted_run(fresh_bus_spec(), controller_factory, start_sim, seed=43)
+    assert c.frame_log != a.frame_log                   # the pressure noise differs
+    assert [f[:2] for f in c.frame_log] == [f[:2] for f in a.frame_log]
+
+
+def test_watchdog_over_the_bus_sends_emcy_and_goes_fail_safe(bus_spec, controller_factory, start_sim, cantools_db):
+    ctl = controller_factory(bus_spec)
+    sim = start_sim(bus_spec)
+    wait_boot_up(ctl, cantools_db)
+    enable(ctl)
+    last = 29
+    emcy_at = None
+    for n in range(80):
+        frames = ctl.sync((0.02, 0.0, 0.0) if n <= last else None, quiet_s=0.002)
+        names = [cantools_db.get_message_by_frame_id(m.arbitration_id).name for m in frames]
+        if any(x.startswith("EmcyValve") for x in names) and emcy_at is None:
+            emcy_at = n
+            for m in frames:
+                if m.arbitration_id in (0x90, 0x91, 0x92):
+                    d = cantools_db.decode_message(m.arbitration_id, bytes(m.data))
+                    assert d["ErrorCode"] == "RPDO_TIMEOUT" and d["ErrorRegister"] == "COMMUNICATION"
+    # setpoint sent after SYNC 29 is latched at SYNC 30; 20 ms later (SYNC 50) the watchdog trips
+    assert emcy_at == last + 1 + 20
+    tr = sim.ground_truth()
+    assert np.all(tr["current_cmd_a"][emcy_at:] == 0.0)
+    spool_max = sim.params["hydraulics.spool_max_m"]
+    assert tr["spool_m"][emcy_at - 1, 0] > 0.5 * spool_max
+    assert np.all(np.abs(tr["spool_m"][emcy_at + 10:, 0]) < 0.02 * spool_max)
+    assert sim.devices.valve_states == ("FAULT_DISABLED",) * 3
+
+
+def test_estop_frame_faults_the_valves_at_once(bus_spec, controller_factory, start_sim, cantools_db):
+    ctl = controller_factory(bus_spec)
+    sim = start_sim(bus_spec)
+    wait_boot_up(ctl, cantools_db)
+    enable(ctl)
+    for n in range(5):
+        ctl.sync((0.01, 0.01, 0.01), quiet_s=0.002)
+    ctl.estop(True, reason=1)
+    frames = ctl.collect(expected=3)
+    assert sorted(m.arbitration_id for m in frames) == [0x90, 0x91, 0x92]
+    for m in frames:
+        d = cantools_db.decode_message(m.arbitration_id, bytes(m.data))
+        assert d["ErrorCode"] == "ESTOP_RECEIVED"
+    # the next valve status (SYNC with k % 20 == 3) reports FAULT_DISABLED
+    while True:
+        frames = ctl.sync((0.01, 0.01, 0.01), quiet_s=0.002)
+        status = [m for m in frames if m.arbitration_id == 0x190]
+        if status:
+            d = cantools_db.decode_message(0x190, bytes(status[0].data))
+            assert d["StatusWord"] == "FAULT_DISABLED" and d["ActualCurrent"] == 0.0
+            break
+    assert sim.devices.valve_states == ("FAULT_DISABLED",) * 3
+
+
+def test_controller_heartbeat_timeout_faults_the_valves(bus_spec, controller_factory, start_sim, cantools_db):
+    ctl = controller_factory(bus_spec)
+    sim = start_sim(bus_spec)
+    wait_boot_up(ctl, cantools_db)
+    enable(ctl)
+    ctl.heartbeat()
+    seen = {}
+    for n in range(310):
+        for m in ctl.sync((0.0, 0.0, 0.0), quiet_s=0.0015):
+            name = cantools_db.get_message_by_frame_id(m.arbitration_id).name
+            if name.startswith("EmcyValve"):
+                seen.setdefault(name, (n, cantools_db.decode_message(m.arbitration_id, bytes(m.data))["ErrorCode"]))
+    # heartbeat received before SYNC 0 (node time 0); timeout 300 ms -> SYNC 300
+    assert seen == {f"EmcyValveJ{j}": (300, "HEARTBEAT_TIMEOUT") for j in (1, 2, 3)}
+    assert sim.devices.valve_states == ("FAULT_DISABLED",) * 3
+    assert {sim.devices.node(f"ValveJ{j}").nmt.state for j in (1, 2, 3)} == {"PRE_OPERATIONAL"}
+
+
+class _Scenario:
+    name = "test-step"
+    gamma0 = (0.1, 0.2, -0.1)
+
+    def disturbance(self, t_s, k):
+        return np.array([0.5, 0.0, 0.0]) if k >= 10 else np.zeros(3), np.array([0.0, 0.0, 100.0 * t_s])
+
+
+def test_ground_truth_contents_and_npz(bus_spec, controller_factory, start_sim, cantools_db, tmp_path):
+    path = tmp_path / "truth.npz"
+    ctl = controller_factory(bus_spec)
+    sim = start_sim(bus_spec, scenario=_Scenario(), truth_path=str(path), seed=4)
+    wait_boot_up(ctl, cantools_db)
+    enable(ctl)
+    sent = []
+    for n in range(50):
+        u = (0.001 * n, 0.0, -0.002)
+        ctl.sync(u, expected=len(_exp(sim.devices.schedule, cantools_db, n)))
+        sent.append(u)
+    sim.stop()
+    sim.join(10.0)
+    z = np.load(path)
+    assert z["t"].shape == (50,) and z["q"].shape == (50, 5)
+    np.testing.assert_allclose(z["t"], np.arange(50) * DT, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(z["sync_counter"], np.arange(1, 51))
+    np.testing.assert_allclose(z["q"][0, :3], _Scenario.gamma0, atol=1e-15)
+    # a setpoint sent after SYNC n is latched at SYNC n+1
+    np.testing.assert_allclose(z["setpoint_a"][1:], np.array(sent[:-1]), atol=5e-6)
+    assert np.all(z["d_acc"][:10, 0] == 0) and np.all(z["d_acc"][10:, 0] == 0.5)
+    np.testing.assert_allclose(z["d_torque_rate"][:, 2], 100 * z["t"])
+    for key in ("qd", "torque_nm", "current_a", "current_cmd_a", "p_a_pa", "p_b_pa", "spool_m"):
+        assert z[key].shape == (50, 3 if key != "qd" else 5) and np.all(np.isfinite(z[key]))
+    import json
+
+    meta = json.loads(str(z["meta_json"]))
+    assert meta["mode"] == "lockstep" and meta["seed"] == 4 and meta["syncs"] == 50
+
+
+def test_realtime_mode_integrates_against_the_wall_clock(bus_spec, controller_factory, start_sim, cantools_db):
+    ctl = controller_factory(bus_spec)
+    sim = start_sim(bus_spec, mode="realtime", sync_timeout_s=0.3)
+    wait_boot_up(ctl, cantools_db)
+    enable(ctl)
+    t0 = time.monotonic()
+    n_sync = 0
+    pressures = 0
+    while time.monotonic() - t0 < 0.4:
+        target = t0 + n_sync * DT
+        while time.monotonic() < target:
+            pass
+        ctl.send("Sync", [n_sync % 240 + 1])
+        ctl.send("ValveSetpoints", [0.0, 0.0, 0.0])
+        n_sync += 1
+        for m in ctl.bus.drain(100):
+            pressures += m.arbitration_id == 0x1B0
+    wall = time.monotonic() - t0
+    time.sleep(0.05)
+    for m in ctl.bus.drain(1000):
+        pressures += m.arbitration_id == 0x1B0
+    summary = sim.join(5.0)
+    assert summary["end_reason"] == "sync timeout"
+    tr = sim.ground_truth()
+    assert tr["t"].shape[0] == n_sync
+    # node time follows the wall clock, not n * substep
+    assert tr["t"][-1] - tr["t"][0] == pytest.approx(wall, rel=0.2, abs=0.02)
+    assert abs(pressures - n_sync / 2) <= 1
+    # the plant kept integrating after the last SYNC (until the timeout)
+    assert summary["sim_time_s"] > tr["t"][-1] + 0.2
+
+
+@pytest.mark.vcan
+def test_out_of_process_on_socketcan(controller_factory, cantools_db, tmp_path):
+    """Same code, separate process: ``hdfra-hil plant --bus socketcan:vcan0``."""
+    import os
+    import subprocess
+    import sys
+
+    spec = os.environ.get("HDFRA_TEST_BUS", "")
+    if not spec.startswith("socketcan:"):
+        pytest.skip("needs HDFRA_TEST_BUS=socketcan:vcan0 (inside the VM)")
+    ctl = controller_factory(spec)
+    proc = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--bus", spec, "--mode", "lockstep",
+                             "--sync-timeout", "0.5", "--truth", str(tmp_path / "t.npz")])
+    try:
+        wait_boot_up(ctl, cantools_db, timeout_s=60.0)
+        enable(ctl)
+        from hdfra_rt.can.schedule import default_schedule
+
+        sched = default_schedule()
+        for n in range(45):
+            frames = ctl.sync((0.0, 0.0, 0.0), expected=len(_exp(sched, cantools_db, n)), timeout_s=5.0)
+            check_answers(frames, n, sched, cantools_db, ctl.rx)
+        assert proc.wait(30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(10)
+    assert np.load(tmp_path / "t.npz")["t"].shape == (45,)
