@@ -276,7 +276,7 @@ class CanopenNode:
             self.on_nmt_state(t)
         if self.hb.due(t):
             self.tx_hb.append((self.id_hb, self.codec.encode(
-                self.msg_hb, (self.nmt_states.code(self.nmt.state),))))
+                self.id_hb, (self.nmt_states.code(self.nmt.state),))))
 
     # ------------------------------------------------------------------ send
     def emcy(self, e: Emcy) -> None:

@@ -117,4 +117,4 @@ class EncoderNode(CanopenNode):
         return self.status_table.code(status), self.q_pos.phys(min(max(raw, self.q_pos.raw_lo), self.q_pos.raw_hi))
 
     def frame(self, values) -> tuple[int, bytes]:
-        return (self.id_tpdo, self.codec.encode(self.msg, values))
+        return (self.id_tpdo, self.codec.encode(self.id_tpdo, values))

@@ -91,4 +91,4 @@ class PressureNode(CanopenNode):
         return self.status_table.code(status), self.q_a(a), self.q_b(b)
 
     def frame(self, values) -> tuple[int, bytes]:
-        return (self.id_tpdo, self.codec.encode(self.msg, values))
+        return (self.id_tpdo, self.codec.encode(self.id_tpdo, values))

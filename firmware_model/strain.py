@@ -118,4 +118,4 @@ class StrainNode(CanopenNode):
         return self.status_table.code(status), self.q1(a), self.q2(b)
 
     def frame(self, values) -> tuple[int, bytes]:
-        return (self.id_tpdo, self.codec.encode(self.msg, values))
+        return (self.id_tpdo, self.codec.encode(self.id_tpdo, values))

@@ -354,4 +354,4 @@ class ValveNode(CanopenNode):
         return (self.status_code(), self.q_current(self.amp.current_a), self.q_spool(spool_m / self.spool_max_m))
 
     def frame(self, values) -> tuple[int, bytes]:
-        return (self.id_status, self.codec.encode(self.msg_status, values))
+        return (self.id_status, self.codec.encode(self.id_status, values))

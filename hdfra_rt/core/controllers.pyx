@@ -388,6 +388,7 @@ cdef class CompositeController(Controller):
         cdef int j
         cdef double zero3[3]
         cdef double Phi[3]
+        cdef double mismatch[3]
         cdef HydCoeffs hc
         for j in range(3):
             zero3[j] = 0.0
@@ -412,6 +413,19 @@ cdef class CompositeController(Controller):
             hyd_coeffs(&self.nom, j, m.joint_pos_rad[j], m.p_a_pa[j], m.p_b_pa[j], &hc)
             self.tau_ref[j] = hc.torque_nm
             smo_seed(&self.smo[j], hc.torque_nm / self.nom.act[j].torque_scale_nm, 0.0)
+            # at rest the actuators hold the true static load: what the nominal model does
+            # not explain of it is the initial lumped disturbance (so tau_ref = tau_meas)
+            mismatch[j] = Phi[j] - hc.torque_nm
+        if self.eso_torque_frame:
+            for j in range(3):
+                self.eso.ztau[j] = mismatch[j]
+        else:
+            solve3(self.G1, mismatch, self.eso.ztau)
+        if self.eso_torque_frame:
+            solve3(self.G1, self.eso.ztau, self.x3_hat)
+        else:
+            for j in range(3):
+                self.x3_hat[j] = self.eso.ztau[j]
         for j in range(2):
             leso3_seed(&self.mst[j], 0.0, 0.0, 0.0)
         self._modal_from_strain(m)

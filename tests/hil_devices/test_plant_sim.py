@@ -85,29 +85,41 @@ def test_lockstep_same_seed_gives_an_identical_frame_log(controller_factory, sta
     assert [f[:2] for f in c.frame_log] == [f[:2] for f in a.frame_log]
 
 
+def _emcy_in_log(sim, cantools_db):
+    """{EMCY message name: (SYNC index it answered, ErrorCode)} from the simulator's log."""
+    out = {}
+    for n, fid, data in sim.frame_log:
+        name = cantools_db.get_message_by_frame_id(fid).name
+        if name.startswith("Emcy"):
+            out.setdefault(name, (n, cantools_db.decode_message(fid, data)["ErrorCode"]))
+    return out
+
+
 def test_watchdog_over_the_bus_sends_emcy_and_goes_fail_safe(bus_spec, controller_factory, start_sim, cantools_db):
     ctl = controller_factory(bus_spec)
     sim = start_sim(bus_spec)
     wait_boot_up(ctl, cantools_db)
     enable(ctl)
     last = 29
-    emcy_at = None
+    received = []
     for n in range(80):
-        frames = ctl.sync((0.02, 0.0, 0.0) if n <= last else None, quiet_s=0.002)
-        names = [cantools_db.get_message_by_frame_id(m.arbitration_id).name for m in frames]
-        if any(x.startswith("EmcyValve") for x in names) and emcy_at is None:
-            emcy_at = n
-            for m in frames:
-                if m.arbitration_id in (0x90, 0x91, 0x92):
-                    d = cantools_db.decode_message(m.arbitration_id, bytes(m.data))
-                    assert d["ErrorCode"] == "RPDO_TIMEOUT" and d["ErrorRegister"] == "COMMUNICATION"
+        received += ctl.sync((0.02, 0.0, 0.0) if n <= last else None, quiet_s=0.001, timeout_s=0.002)
+    sim.stop()
+    sim.join(10.0)
+    received += ctl.bus.drain(10000)
     # setpoint sent after SYNC 29 is latched at SYNC 30; 20 ms later (SYNC 50) the watchdog trips
-    assert emcy_at == last + 1 + 20
+    assert _emcy_in_log(sim, cantools_db) == {f"EmcyValveJ{j}": (last + 1 + 20, "RPDO_TIMEOUT") for j in (1, 2, 3)}
+    emcy = [m for m in received if m.arbitration_id in (0x90, 0x91, 0x92)]
+    assert len(emcy) == 3                               # and the controller got them
+    for m in emcy:
+        d = cantools_db.decode_message(m.arbitration_id, bytes(m.data))
+        assert d["ErrorCode"] == "RPDO_TIMEOUT" and d["ErrorRegister"] == "COMMUNICATION"
+    trip = last + 1 + 20
     tr = sim.ground_truth()
-    assert np.all(tr["current_cmd_a"][emcy_at:] == 0.0)
+    assert np.all(tr["current_cmd_a"][trip:] == 0.0)
     spool_max = sim.params["hydraulics.spool_max_m"]
-    assert tr["spool_m"][emcy_at - 1, 0] > 0.5 * spool_max
-    assert np.all(np.abs(tr["spool_m"][emcy_at + 10:, 0]) < 0.02 * spool_max)
+    assert tr["spool_m"][trip - 1, 0] > 0.5 * spool_max
+    assert np.all(np.abs(tr["spool_m"][trip + 10:, 0]) < 0.02 * spool_max)
     assert sim.devices.valve_states == ("FAULT_DISABLED",) * 3
 
 
@@ -141,16 +153,15 @@ def test_controller_heartbeat_timeout_faults_the_valves(bus_spec, controller_fac
     wait_boot_up(ctl, cantools_db)
     enable(ctl)
     ctl.heartbeat()
-    seen = {}
     for n in range(310):
-        for m in ctl.sync((0.0, 0.0, 0.0), quiet_s=0.0015):
-            name = cantools_db.get_message_by_frame_id(m.arbitration_id).name
-            if name.startswith("EmcyValve"):
-                seen.setdefault(name, (n, cantools_db.decode_message(m.arbitration_id, bytes(m.data))["ErrorCode"]))
+        ctl.sync((0.0, 0.0, 0.0), quiet_s=0.001, timeout_s=0.002)
+    sim.stop()
+    sim.join(10.0)
     # heartbeat received before SYNC 0 (node time 0); timeout 300 ms -> SYNC 300
-    assert seen == {f"EmcyValveJ{j}": (300, "HEARTBEAT_TIMEOUT") for j in (1, 2, 3)}
+    assert _emcy_in_log(sim, cantools_db) == {f"EmcyValveJ{j}": (300, "HEARTBEAT_TIMEOUT") for j in (1, 2, 3)}
     assert sim.devices.valve_states == ("FAULT_DISABLED",) * 3
     assert {sim.devices.node(f"ValveJ{j}").nmt.state for j in (1, 2, 3)} == {"PRE_OPERATIONAL"}
+    assert not any(fid == 0x190 and n > 300 for n, fid, _ in sim.frame_log)   # no more valve PDOs
 
 
 class _Scenario:
@@ -192,34 +203,33 @@ def test_ground_truth_contents_and_npz(bus_spec, controller_factory, start_sim, 
 
 
 def test_realtime_mode_integrates_against_the_wall_clock(bus_spec, controller_factory, start_sim, cantools_db):
+    """SYNC every 2 ms of wall time (twice the 1 ms substep): in realtime the node time
+    follows the wall clock (lockstep would advance 1 ms per SYNC), every SYNC is answered
+    on the schedule, and the plant keeps integrating after the last SYNC."""
     ctl = controller_factory(bus_spec)
     sim = start_sim(bus_spec, mode="realtime", sync_timeout_s=0.3)
     wait_boot_up(ctl, cantools_db)
     enable(ctl)
+    period = 2e-3
     t0 = time.monotonic()
     n_sync = 0
-    pressures = 0
     while time.monotonic() - t0 < 0.4:
-        target = t0 + n_sync * DT
-        while time.monotonic() < target:
-            pass
         ctl.send("Sync", [n_sync % 240 + 1])
         ctl.send("ValveSetpoints", [0.0, 0.0, 0.0])
         n_sync += 1
-        for m in ctl.bus.drain(100):
-            pressures += m.arbitration_id == 0x1B0
+        delay = t0 + n_sync * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)                  # releases the GIL for the simulator thread
     wall = time.monotonic() - t0
-    time.sleep(0.05)
-    for m in ctl.bus.drain(1000):
-        pressures += m.arbitration_id == 0x1B0
-    summary = sim.join(5.0)
+    summary = sim.join(10.0)
     assert summary["end_reason"] == "sync timeout"
+    pressures = sum(m.arbitration_id == 0x1B0 for m in ctl.bus.drain(10000))
     tr = sim.ground_truth()
     assert tr["t"].shape[0] == n_sync
-    # node time follows the wall clock, not n * substep
-    assert tr["t"][-1] - tr["t"][0] == pytest.approx(wall, rel=0.2, abs=0.02)
-    assert abs(pressures - n_sync / 2) <= 1
-    # the plant kept integrating after the last SYNC (until the timeout)
+    span = tr["t"][-1] - tr["t"][0]
+    assert 0.75 * wall <= span <= wall + 0.3
+    assert span > 1.4 * (n_sync - 1) * DT      # not one substep per SYNC
+    assert pressures == (n_sync + 1) // 2      # even k: 0, 2, 4, ...
     assert summary["sim_time_s"] > tr["t"][-1] + 0.2
 
 

@@ -1,0 +1,1 @@
+"""Real-SocketCAN tests (marked ``vcan``); a package so its conftest does not shadow tests/can/conftest.py."""

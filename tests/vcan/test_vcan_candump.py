@@ -1,0 +1,137 @@
+"""``candump -L vcan0`` (Debian's can-utils) records frames the project's codec put on the
+kernel bus; the capture decodes with ``cantools decode can_dbc/hdfra.dbc`` (every frame
+known) and with the project's ``Codec`` (every alive counter and CRC valid).
+
+Every cyclic message of the schedule (``hdfra_rt.can.schedule``) is encoded by its DBC
+sender's ``Codec(node=...)`` for ``ROUNDS`` rounds, so every 4-bit alive counter wraps
+once. The decoded capture is printed (first and last round) and kept in HDFRA_VM_OUT.
+No timing is asserted: inside an emulated guest timing means nothing.
+"""
+from __future__ import annotations
+
+import math
+import re
+
+import pytest
+
+pytest.importorskip("hdfra_rt.can.codec", reason="compiled codec not built "
+                    "(HDFRA_EXT=hdfra_rt.can python3 setup.py build_ext --inplace)")
+
+from hdfra_rt.can.bus import open_bus  # noqa: E402
+from hdfra_rt.can.codec import RX_OK, Codec  # noqa: E402
+from hdfra_rt.can.dbc import COUNTER_SIGNAL, CRC_SIGNAL, DBC_PATH, load_dbc  # noqa: E402
+from hdfra_rt.can.schedule import default_schedule  # noqa: E402
+
+from hil.vm.guest import CandumpCapture, check_capture, out_dir, read_candump_log  # noqa: E402
+
+DB = load_dbc()
+ROUNDS = 18                      # > 16: every alive counter wraps once
+
+
+def raw_range(sig):
+    if sig.is_signed:
+        lo, hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
+    else:
+        lo, hi = 0, (1 << sig.length) - 1
+    s, o = sig.scale, sig.offset
+    if sig.minimum is not None:
+        lo = max(lo, math.ceil((sig.minimum - o) / s - 1e-6))
+    if sig.maximum is not None:
+        hi = min(hi, math.floor((sig.maximum - o) / s + 1e-6))
+    return lo, hi
+
+
+def values_for(msg, r: int) -> dict:
+    """In-range physical values that change from round to round (exact raw steps)."""
+    out = {}
+    for sig in msg.signals:
+        if sig.name in (CRC_SIGNAL, COUNTER_SIGNAL):
+            continue
+        lo, hi = raw_range(sig)
+        raw = lo + ((hi - lo) * (r + 1)) // (ROUNDS + 1)
+        out[sig.name] = raw * sig.scale + sig.offset
+    return out
+
+
+def cyclic_messages():
+    return [e.message for e in default_schedule(db=DB).entries]
+
+
+@pytest.fixture(scope="module")
+def sent_and_captured(vcan_spec, vcan_iface):
+    names = cyclic_messages()
+    codecs = {}
+    sent = []                          # (name, frame_id, data, values, counter)
+    for r in range(ROUNDS):
+        for name in names:
+            msg = DB.get_message_by_name(name)
+            node = msg.senders[0]
+            codec = codecs.setdefault(node, Codec(DB, node=node))
+            vals = values_for(msg, r)
+            sent.append((name, msg.frame_id, codec.encode(name, vals), vals))
+    path = out_dir() / "vcan0-codec-frames.log"
+    dev = open_bus(vcan_spec)          # opened first: candump's socket is the one awaited
+    try:
+        cap = CandumpCapture(path, iface=vcan_iface, count=len(sent)).start()
+        try:
+            for _, fid, data, _ in sent:
+                assert dev.send_frame(fid, data), dev.stats.as_dict()
+        finally:
+            n = cap.wait(timeout=120)
+    finally:
+        dev.shutdown()
+    return names, sent, path, n
+
+
+def test_candump_capture_decodes_with_cantools_and_every_counter_and_crc_is_valid(sent_and_captured, capsys):
+    names, sent, path, n = sent_and_captured
+    assert n == len(sent), f"candump captured {n} of {len(sent)} frames ({path})"
+    frames = read_candump_log(path)
+    assert all(f.iface == "vcan0" for f in frames)
+    assert [(f.frame_id, f.data) for f in frames] == [(fid, data) for _, fid, data, _ in sent]
+
+    res = check_capture(path, DB)
+    lines = [ln for ln in res.decoded_text.splitlines() if " :: " in ln]
+    k = len(names)
+    with capsys.disabled():
+        _show(path, res, lines, k)
+
+    assert not res.unknown, res.unknown[:5]
+    assert not res.rejected, res.rejected[:5]
+    assert res.ok and res.frames == len(sent)
+    assert set(res.by_message) == set(names) and set(res.by_message.values()) == {ROUNDS}
+    # cantools names every frame as the message that was sent, in order
+    assert [re.search(r":: (\w+)\(", ln).group(1) for ln in lines] == [s[0] for s in sent]
+    # alive counters: 0, 1, ..., 15, 0, 1 for every E2E message; cantools agrees
+    e2e = [nm for nm in names if Codec(DB).info(nm).e2e]
+    assert e2e and set(res.counters) == set(e2e)
+    for nm in e2e:
+        assert res.counters[nm] == [r % 16 for r in range(ROUNDS)], nm
+    for ln, (nm, _, _, _) in zip(lines, sent):
+        if nm in e2e:
+            assert "AliveCounter: " in ln and "CRC: " in ln, ln
+
+
+def test_captured_values_decode_to_what_was_sent(sent_and_captured):
+    _, sent, path, _ = sent_and_captured
+    codec = Codec(DB)
+    for f, (name, _, _, vals) in zip(read_candump_log(path), sent):
+        d = codec.decode(f.frame_id, f.data)
+        assert d.status == RX_OK and d.name == name, (f.line, d.reason)
+        msg = DB.get_message_by_name(name)
+        for sig, v in vals.items():
+            tol = msg.get_signal_by_name(sig).scale / 2 + 1e-9 * abs(v)
+            assert abs(d.values[sig] - v) <= tol, (name, sig, d.values[sig], v)
+
+
+def _show(path, res, lines, k):
+    """Print the decoded capture (first and last round) past pytest's capture."""
+    import sys
+
+    w = sys.stdout
+    w.write(f"\n--- candump -L vcan0 | cantools decode -s {DBC_PATH.name} ({path}) ---\n")
+    shown = lines if len(lines) <= 2 * k else lines[:k] + [f"... {len(lines) - 2 * k} lines ..."] + lines[-k:]
+    for ln in shown:
+        w.write(ln + "\n")
+    w.write(f"--- {res.summary()} ---\n")
+    w.flush()
