@@ -127,9 +127,30 @@ class RunResult:
     d_acc: np.ndarray
 
 
+FRESH_GROUPS = (
+    (FRESH_ENCODERS, ("EncoderJ1", "EncoderJ2", "EncoderJ3")),
+    (FRESH_PRESSURES, ("PressureJ1", "PressureJ2", "PressureJ3")),
+    (FRESH_STRAINS, ("StrainL3",)),
+)
+
+
+def fresh_mask_of(fresh_frames) -> int:
+    """Group freshness bits from the names of the TPDOs sent in a substep (the codec's
+    rule: a group is fresh when all its frames arrived)."""
+    mask = 0
+    for bit, names in FRESH_GROUPS:
+        if all(n in fresh_frames for n in names):
+            mask |= bit
+    return mask
+
+
 def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantParams | None = None,
                ctrl_cfg: ControllerConfig | None = None, trajectory=None, duration_s: float | None = None,
-               sensors: SensorModel | None = None, progress: Callable[[float], None] | None = None) -> RunResult:
+               progress: Callable[[float], None] | None = None, device_configs=None) -> RunResult:
+    """The controller around the plant in-process, through the same device models and bus
+    schedule as the HIL rig (hil.devices.DeviceSet), without frames."""
+    from .devices import DeviceSet, PlantTruth
+
     plant_params = plant_params or load_plant_params()
     ctrl_cfg = ctrl_cfg or load_controller_config()
     duration = float(duration_s if duration_s is not None else scenario.duration_s)
@@ -137,13 +158,10 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
     n = int(round(duration / h))
     plant = Plant(plant_params)
     rest = plant.reset(scenario.gamma0)
-    sensors = sensors or SensorModel(substeps=ctrl_cfg.substeps, seed=scenario.seed,
-                                     gauge_positions_m=tuple(ctrl_cfg["nominal.gauge_positions_m"]),
-                                     half_depth_m=plant_params["arm.link3_half_depth_m"])
-    sensors.attach(plant)
-    amps = ValveAmplifiers(h)
-    amps.actual[:] = rest.hold_current_a
-    amps.pending[:] = rest.hold_current_a
+    devices = DeviceSet(plant_params, configs=device_configs, seed=scenario.seed,
+                        major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps)
+    devices.boot(0.0, start_operational=True, initial_current_a=rest.hold_current_a)
+    truth = PlantTruth()
 
     table = reference_table(trajectory or scenario.trajectory, duration + 2 * h, h)
     ctrl = make_controller(controller_name, ctrl_cfg)
@@ -151,32 +169,40 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
 
     t = np.arange(1, n + 1) * h
     gamma = np.empty((n, 3))
-    current = np.empty((n, 3))
-    diag = np.empty((n, DIAG_SIZE))
-    x3_true = np.empty((n, 3))
+    current = np.zeros((n, 3))
+    diag = np.zeros((n, DIAG_SIZE))
+    x3_true = np.zeros((n, 3))
     modal = np.empty((n, 2))
     d_acc_log = np.empty((n, 3))
     cur = np.zeros(3)
     sl = diag_slices()
     sim = plant.sim
     wall0 = time.perf_counter()
-    fresh = sensors.sample(plant, 0)
-    ctrl.activate({"joint_pos_rad": sensors.pos, "p_a_pa": sensors.pa, "p_b_pa": sensors.pb,
-                   "strain": sensors.strain, "fresh_mask": fresh})
     status_any = 0
+    k_active = -1
     for k in range(n):
-        if k > 0:
-            fresh = sensors.sample(plant, k)
-        status_any |= ctrl.step_arrays(sensors.pos, sensors.pa, sensors.pb, sensors.strain, fresh, cur)
-        ctrl.diag_into(diag[k])
-        i_eff = amps.on_sync()
-        amps.pending[:] = cur
+        res = devices.sync(k, truth.read(sim), k * h, emit_frames=False)
+        m = res.measured
+        fresh = fresh_mask_of(res.fresh)
+        if k_active < 0 and np.all(np.isfinite(m.joint_pos_rad)) and np.all(np.isfinite(m.p_a_pa)) \
+                and np.all(np.isfinite(m.strain)):
+            # every quantity has been sampled once: activate (bumpless) on this substep
+            ctrl.activate({"joint_pos_rad": m.joint_pos_rad, "p_a_pa": m.p_a_pa, "p_b_pa": m.p_b_pa,
+                           "strain": m.strain, "fresh_mask": fresh}, k)
+            k_active = k
+        if k_active >= 0:
+            status_any |= ctrl.step_arrays(m.joint_pos_rad, m.p_a_pa, m.p_b_pa, m.strain, fresh, cur)
+            ctrl.diag_into(diag[k])
+        else:
+            cur[:] = devices.setpoints          # not active yet: hold what the valves hold
+        i_eff = devices.advance(h)
         d_acc, d_rate = scenario.disturbance(k * h, k)
         sim.set_disturbance(d_acc, d_rate)
         # true SRS lumped disturbance: actual joint acceleration minus the commanded one
         acc_true = sim.derivative(sim.get_state(), i_eff)[5:8]
         x3_true[k] = acc_true - diag[k, sl["nu"]]
         sim.step(i_eff, h)
+        devices.set_setpoints(cur, k * h)
         gamma[k] = sim.q[:3]
         modal[k] = sim.q[3:5]
         current[k] = cur
@@ -185,12 +211,18 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
             progress(k / n)
     wall = time.perf_counter() - wall0
     gamma_d = table[1:n + 1, :, 0]
+    return _result(controller_name, scenario, ctrl_cfg, duration, "direct", "lockstep", t, gamma, gamma_d,
+                   current, diag, x3_true, modal, d_acc_log, wall, status_any)
+
+
+def _result(controller_name, scenario, ctrl_cfg, duration, transport, mode, t, gamma, gamma_d, current,
+            diag, x3_true, modal, d_acc_log, wall, status_any) -> RunResult:
     metrics = tracking_metrics(t, gamma, gamma_d, current, SETTLE_S)
     summary = {
         "controller": controller_name,
         "scenario": scenario.name,
-        "transport": "direct",
-        "mode": "lockstep",
+        "transport": transport,
+        "mode": mode,
         "duration_s": duration,
         "major_period_s": ctrl_cfg.major_period_s,
         "substeps": ctrl_cfg.substeps,
@@ -201,9 +233,10 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
         "controller_status_bits": int(status_any),
     }
     if controller_name == "cc":
-        # compare at the SRS samples (the estimate is held between them), t >= 1 s, both
-        # low-passed at 5 Hz: the slow (SRS) time scale of the singular perturbation
-        est = diag[:, sl["x3_hat"]]
+        # compare t >= 1 s, both low-passed at 5 Hz: the slow (SRS) time scale of the
+        # singular perturbation (docs/control.md); the estimate is held between SRS steps
+        h = t[1] - t[0]
+        est = diag[:, diag_slices()["x3_hat"]]
         summary["observer"] = {
             "disturbance_error_ratio": disturbance_error_ratio(t, est, x3_true, SETTLE_S, band_hz=5.0, dt=h),
             "disturbance_error_ratio_unfiltered": disturbance_error_ratio(t, est, x3_true, SETTLE_S),

@@ -217,6 +217,37 @@ class CanBus:
         st.rx_frames += len(out)
         return out
 
+    def recv(self, timeout: float) -> can.Message | None:
+        """Wait up to ``timeout`` s for one data frame (lockstep HIL: the plant answers a
+        SYNC from another thread or process). Same accounting as ``drain``; never raises.
+        A blocking wait releases the GIL, so a simulator thread can run meanwhile."""
+        st = self.stats
+        flt = self._adapter_filter
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                msg = self.bus.recv(timeout=max(left, 0.0))
+            except Exception as exc:  # noqa: BLE001
+                st.rx_errors += 1
+                st.event("rx_error", f"{type(exc).__name__}: {exc}")
+                return None
+            if msg is None:
+                return None
+            if self.capture is not None:
+                self._capture(msg)
+            if msg.is_error_frame:
+                self._on_error_frame(msg)
+            elif msg.is_remote_frame:
+                st.rx_remote += 1
+            elif flt is not None and (msg.is_extended_id or msg.arbitration_id not in flt):
+                st.rx_filtered += 1
+            else:
+                st.rx_frames += 1
+                return msg
+            if left <= 0:
+                return None
+
     def _on_error_frame(self, msg: can.Message) -> None:
         st = self.stats
         st.rx_error_frames += 1

@@ -174,15 +174,20 @@ cdef class Controller:
         self.k_sub += 1
         return status
 
-    def activate(self, measurement):
-        """Seed the TD and the observers from the first measurement (bumpless start)."""
+    def activate(self, measurement, long k0=0):
+        """Seed the TD and the observers from the first measurement (bumpless start).
+
+        k0: the substep index of this measurement on the bus's time base (SYNC count since
+        the start); the controller's time and the reference table then share it."""
         if self.ref.data == NULL:
             raise RuntimeError("set_reference() before activate()")
+        if k0 < 0:
+            raise ValueError("k0 must be >= 0")
         cdef Measurement m
         _fill_measurement(&m, measurement)
         if not _finite_measurement(&m):
             raise ValueError("cannot activate on a non-finite measurement")
-        self.k_sub = 0
+        self.k_sub = k0
         self._seed(&m)
         self.active = True
 
@@ -435,10 +440,10 @@ cdef class CompositeController(Controller):
         self.have_strain = False
         self.have_press = False
         self.i_count = 0
-        self.t_srs = 0.0
-        self.t_enc = 0.0
-        self.t_press = 0.0
-        self.t_strain = 0.0
+        self.t_srs = self.k_sub * self.sch.substep_s
+        self.t_enc = self.t_srs
+        self.t_press = self.t_srs
+        self.t_strain = self.t_srs
 
     cdef inline void _modal_from_strain(self, const Measurement* m) noexcept nogil:
         cdef const double* M = self.nom.strain_to_modal

@@ -460,14 +460,17 @@ class PyController:
         self.k_sub += 1
         return status
 
-    def activate(self, measurement):
-        """Seed the TD and the observers from the first measurement (bumpless start)."""
+    def activate(self, measurement, k0=0):
+        """Seed the TD and the observers from the first measurement (bumpless start);
+        k0: the substep index of the measurement on the bus's time base."""
         if self.ref is None:
             raise RuntimeError("set_reference() before activate()")
+        if k0 < 0:
+            raise ValueError("k0 must be >= 0")
         m = Meas.from_dict(measurement)
         if not m.finite():
             raise ValueError("cannot activate on a non-finite measurement")
-        self.k_sub = 0
+        self.k_sub = int(k0)
         self._seed(m)
         self.active = True
 
@@ -635,8 +638,8 @@ class PyCompositeController(PyController):
             self.mst[j].seed(self.diag.modal_hat[j], 0.0, 0.0)
         self.have_srs = False
         self.i_count = 0
-        self.t_srs = 0.0
-        self.t_enc = 0.0
+        self.t_srs = self.k_sub * self._substep_s
+        self.t_enc = self.t_srs
         if self.nls is not None:
             for b in self.nls:
                 b.reset()

@@ -82,13 +82,19 @@ class CandumpCapture:
     sent afterwards is missed); ``stop`` ends candump (SIGINT: it flushes its output) and
     returns the number of frames in the capture. With ``count`` candump exits by itself
     after that many frames (``candump -n``); ``wait`` waits for that.
+
+    ``rcvbuf`` is candump's socket receive buffer (``candump -r``, forced as root): vcan
+    delivers at once, and an emulated candump drains slower than a sender can send, so
+    the default buffer (~300 frames) drops frames. 32 MiB holds ~40,000 frames. Drops
+    still show as fewer frames in the capture than were sent.
     """
 
     def __init__(self, path: str | os.PathLike, iface: str = "vcan0", count: int | None = None,
-                 candump: str | None = None):
+                 candump: str | None = None, rcvbuf: int = 32 << 20):
         self.path = Path(path)
         self.iface = iface
         self.count = count
+        self.rcvbuf = rcvbuf
         self.candump = candump or shutil.which("candump")
         self.proc: subprocess.Popen | None = None
         self._fh = None
@@ -101,6 +107,8 @@ class CandumpCapture:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         before = _rx_all_receivers(self.iface)
         argv = [self.candump, "-L"]
+        if self.rcvbuf:
+            argv += ["-r", str(int(self.rcvbuf))]
         if self.count is not None:
             argv += ["-n", str(int(self.count))]
         argv.append(self.iface)

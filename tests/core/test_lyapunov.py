@@ -71,8 +71,7 @@ CTRL_SATURATED = 4
 # Theorem 1 holds for the continuous reduced SRS; on the real plant the law is sampled at
 # 10 ms and the fast (hydraulic, flexible) dynamics are unmodelled, so a few cycles outside
 # the bound may not decrease. Measured on the packaged configuration: 94.8 % (73 of 77
-# cycles); the bar leaves room for the noise of other seeds, not for a broken law (a
-# wrong sign in the reaching term gives well under 50 %).
+# cycles); the bar leaves room for the noise of other seeds.
 MIN_FRACTION = 0.90
 
 

@@ -247,7 +247,8 @@ def test_out_of_process_on_socketcan(controller_factory, cantools_db, tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--bus", spec, "--mode", "lockstep",
                              "--sync-timeout", "0.5", "--truth", str(tmp_path / "t.npz")])
     try:
-        wait_boot_up(ctl, cantools_db, timeout_s=60.0)
+        # the plant process starts slowly under emulation: its boot-ups say it listens
+        assert len(wait_boot_up(ctl, cantools_db, timeout_s=300.0)) == 10
         enable(ctl)
         from hdfra_rt.can.schedule import default_schedule
 

@@ -1,0 +1,284 @@
+# cython: language_level=3
+"""The controller as a CAN node: SYNC producer, process-data consumer, setpoint producer.
+
+One object for every way the controller meets a bus:
+  * lockstep HIL (`run_lockstep`): each substep sends SYNC, waits for exactly the frames
+    the schedule says the devices answer with, runs the controller, sends the setpoints;
+  * real time (`io_and_step`, the worker interface of hdfra_rt.rt.loop): the same
+    substep, driven by the loop's absolute deadlines, draining whatever has arrived.
+Boot (CiA 301 / docs/hil.md "Device boot sequence"): wait for the devices' boot-up
+heartbeats, NMT START all, ValveControlWords DEVICE_MODE_ACTIVE; then the controller is
+activated (bumpless) on the first substep where every quantity has been received.
+The decode -> controller -> encode path works on C structs; python-can calls hold the GIL.
+"""
+import time
+
+import can
+import numpy as np
+
+from libc.stdint cimport uint8_t, uint32_t
+from libc.string cimport memset
+from libc.math cimport isfinite
+
+from hdfra_rt.io_types cimport Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
+from hdfra_rt.can.codec cimport ControllerCodec, RX_OK, CODEC_MAX_DLC
+from hdfra_rt.core.controllers cimport Controller
+
+from .errors import DeviceError
+
+REJECT_REASONS = ("unknown_id", "wrong_dlc", "bad_crc", "repeated_counter", "counter_jump", "out_of_range")
+
+
+def _choices(db, message, signal):
+    """{name: code} of a DBC value table (the DBC is the only place codes are written)."""
+    sig = db.get_message_by_name(message).get_signal_by_name(signal)
+    if not sig.choices:
+        raise ValueError(f"DBC: {message}.{signal} has no value table")
+    return {str(name): int(code) for code, name in sig.choices.items()}
+
+
+cdef class ControllerNode:
+    cdef ControllerCodec codec
+    cdef Controller ctrl
+    cdef Measurement meas
+    cdef Command cmd
+    cdef readonly object bus
+    cdef readonly object schedule
+    cdef object expected          # per substep of the hyperperiod: frozenset of frame ids
+    cdef int hyper
+    cdef int substeps
+    cdef double substep_s
+    cdef public long k            # substeps since the first SYNC
+    cdef public long k_active     # substep of activation (-1: not yet)
+    cdef readonly long frames_sent
+    cdef readonly long frames_received
+    cdef readonly long frames_rejected
+    cdef readonly long missing_frames
+    cdef readonly int last_status
+    cdef readonly int status_any
+    cdef uint8_t have_all
+    cdef object ids
+    cdef object on_substep        # optional callback(node) after each substep (logging)
+    cdef object diag_buf
+    cdef object safety            # optional supervisor (hdfra_rt.safety), may be None
+    cdef readonly dict cw         # control-word, NMT command and NMT state codes, from the DBC
+    cdef readonly dict nmt_cmd
+    cdef readonly dict nmt_state
+
+    def __init__(self, bus, controller, schedule, codec=None, on_substep=None):
+        self.bus = bus
+        self.ctrl = controller
+        self.schedule = schedule
+        self.codec = codec if codec is not None else ControllerCodec()
+        self.substeps = controller.substeps
+        self.substep_s = controller.substep_s
+        self.hyper = schedule.hyperperiod_substeps()
+        db = self.codec.db
+        exp = []
+        for kk in range(self.hyper):
+            exp.append(frozenset(db.get_message_by_name(name).frame_id
+                                 for name in schedule.due(kk, trigger="sync")))
+        self.expected = tuple(exp)
+        self.cw = _choices(db, "ValveControlWords", "ControlWordJ1")
+        self.nmt_cmd = _choices(db, "Nmt", "Command")
+        self.nmt_state = _choices(db, "HeartbeatController", "NmtState")
+        self.ids = {name: db.get_message_by_name(name).frame_id
+                    for name in ("Sync", "ValveSetpoints", "ValveControlWords", "HeartbeatController",
+                                 "Nmt", "EStop")}
+        memset(&self.meas, 0, sizeof(Measurement))
+        memset(&self.cmd, 0, sizeof(Command))
+        self.k = 0
+        self.k_active = -1
+        self.have_all = 0
+        self.on_substep = on_substep
+        self.safety = None
+
+    # ------------------------------------------------------------------ frames out
+    cdef bint _send(self, uint32_t frame_id, const uint8_t* data, int n):
+        msg = can.Message(arbitration_id=frame_id, data=bytes(<uint8_t[:n]>data) if n else b"",
+                          is_extended_id=False)
+        ok = self.bus.send(msg)
+        if ok is None or ok:
+            self.frames_sent += 1
+            return True
+        return False
+
+    def send_nmt(self, int command, int node_id=0):
+        cdef uint8_t out[2]
+        out[0] = command
+        out[1] = node_id
+        self._send(self.ids["Nmt"], out, 2)
+
+    def send_control_words(self, int word):
+        cdef uint8_t out[CODEC_MAX_DLC]
+        cdef int j
+        for j in range(3):
+            self.cmd.control_word[j] = word
+        self.codec.encode_control_words(&self.cmd, out)
+        self._send(self.ids["ValveControlWords"], out, self.codec.msgs[self.codec.i_control_words].dlc)
+
+    def send_heartbeat(self, state=None):
+        cdef uint8_t out[CODEC_MAX_DLC]
+        self.codec.encode_heartbeat(self.nmt_state["OPERATIONAL"] if state is None else state, out)
+        self._send(self.ids["HeartbeatController"], out, self.codec.msgs[self.codec.i_heartbeat].dlc)
+
+    def send_estop(self, bint active, int reason=0):
+        cdef uint8_t out[CODEC_MAX_DLC]
+        self.codec.encode_estop(active, reason, out)
+        self._send(self.ids["EStop"], out, self.codec.msgs[self.codec.i_estop].dlc)
+
+    cdef void _send_sync(self):
+        cdef uint8_t out[1]
+        self.codec.encode_sync(<uint8_t>(self.k % 240 + 1), out)
+        self._send(self.ids["Sync"], out, 1)
+
+    cdef void _send_setpoints(self):
+        cdef uint8_t out[CODEC_MAX_DLC]
+        self.codec.encode_command(&self.cmd, out)
+        self._send(self.ids["ValveSetpoints"], out, 8)
+
+    # ------------------------------------------------------------------ frames in
+    cdef int _take(self, object msg):
+        cdef int status
+        if msg.arbitration_id == self.ids["Sync"] or msg.arbitration_id == self.ids["ValveSetpoints"]:
+            return RX_OK                  # our own frames echoed by some interfaces
+        status = self.codec.decode_message_into(&self.meas, msg)
+        self.frames_received += 1
+        if status != RX_OK:
+            self.frames_rejected += 1
+        return status
+
+    def drain(self, int max_frames=256):
+        for msg in self.bus.drain(max_frames):
+            self._take(msg)
+
+    def wait_for(self, frozenset ids, double timeout_s):
+        """Receive until every id in `ids` has been accepted (lockstep), or the timeout."""
+        cdef set pending = set(ids)
+        deadline = time.perf_counter() + timeout_s
+        while pending:
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                self.missing_frames += len(pending)
+                return False
+            msg = self.bus.recv(min(left, 0.05))
+            if msg is None:
+                continue
+            if self._take(msg) == RX_OK:
+                pending.discard(msg.arbitration_id)
+        return True
+
+    # ------------------------------------------------------------------ boot
+    def boot(self, nodes_timeout_s=5.0, node_names=None):
+        """Wait for every device's heartbeat, NMT START all, enable the valves."""
+        deadline = time.perf_counter() + nodes_timeout_s
+        wanted = set(node_names or [n for n in self.codec.node_names if n != "Controller"])
+        seen = set()
+        while seen != wanted:
+            if time.perf_counter() > deadline:
+                raise DeviceError(f"no boot-up heartbeat within {nodes_timeout_s:g} s from: "
+                                  + ", ".join(sorted(wanted - seen)))
+            msg = self.bus.recv(0.05)
+            if msg is None:
+                continue
+            self._take(msg)
+            health = self.codec.node_health()
+            seen = {name for name in wanted if health["nodes"].get(name, {}).get("heartbeats", 0) > 0}
+        self.send_nmt(self.nmt_cmd["START"], 0)
+        self.send_control_words(self.cw["DEVICE_MODE_ACTIVE"])
+        self.send_heartbeat()
+
+    # ------------------------------------------------------------------ one substep
+    cdef int _after_io(self):
+        """Controller step on what arrived, then the setpoints (and periodic frames)."""
+        cdef int status = 0, j
+        cdef bint ready
+        if self.k_active < 0:
+            ready = True
+            for j in range(3):
+                if not (isfinite(self.meas.joint_pos_rad[j]) and isfinite(self.meas.p_a_pa[j])):
+                    ready = False
+            self.have_all |= self.meas.fresh_mask & (FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS)
+            if ready and self.have_all == (FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS):
+                self.ctrl.activate(self._meas_dict(), self.k)
+                self.k_active = self.k
+        if self.k_active >= 0:
+            with nogil:
+                status = self.ctrl.substep(&self.meas, &self.cmd)
+        else:
+            for j in range(3):
+                self.cmd.valve_current_a[j] = 0.0
+        self.last_status = status
+        self.status_any |= status
+        self._send_setpoints()
+        # 10 Hz: control words (level-triggered enable) and the controller heartbeat
+        if self.k % (10 * self.substeps) == 5:
+            self.send_control_words(self.cw["DEVICE_MODE_ACTIVE"])
+        if self.k % (10 * self.substeps) == 7:
+            self.send_heartbeat()
+        self.meas.fresh_mask = 0
+        if self.on_substep is not None:
+            self.on_substep(self)
+        self.k += 1
+        return status
+
+    def _meas_dict(self):
+        return {"joint_pos_rad": [self.meas.joint_pos_rad[j] for j in range(3)],
+                "p_a_pa": [self.meas.p_a_pa[j] for j in range(3)],
+                "p_b_pa": [self.meas.p_b_pa[j] for j in range(3)],
+                "strain": [self.meas.strain[0], self.meas.strain[1]],
+                "fresh_mask": int(self.meas.fresh_mask)}
+
+    def lockstep_substep(self, double timeout_s=2.0):
+        """SYNC, wait for this SYNC's answers, step, send the setpoints."""
+        self._send_sync()
+        self.wait_for(self.expected[self.k % self.hyper], timeout_s)
+        return self._after_io()
+
+    def io_and_step(self, substep_index, major_index, t_sched_s):
+        """Real-time worker interface (hdfra_rt.rt.loop.PyWorkerAdapter)."""
+        from hdfra_rt.rt.loop import StepResult
+
+        sent0, recv0, rej0 = self.frames_sent, self.frames_received, self.frames_rejected
+        self.k = substep_index
+        self._send_sync()
+        self.drain()
+        t_drained = time.monotonic_ns()
+        self._after_io()
+        return StepResult(self.frames_sent - sent0, self.frames_received - recv0,
+                          self.frames_rejected - rej0, t_drained, time.monotonic_ns(), 0)
+
+    def safe_stop(self):
+        """Zero setpoints, valves DISABLED (fail-safe spool), NMT STOP all."""
+        cdef int j
+        for j in range(3):
+            self.cmd.valve_current_a[j] = 0.0
+        try:
+            self._send_setpoints()
+            self.send_control_words(self.cw["DISABLED"])
+            self.send_nmt(self.nmt_cmd["STOP"], 0)
+        except Exception:       # noqa: BLE001 - a dead bus must not hide the stop
+            pass
+
+    def progress_fields(self):
+        return {"k": self.k, "active": self.k_active >= 0, "sent": self.frames_sent,
+                "received": self.frames_received, "rejected": self.frames_rejected,
+                "missing": self.missing_frames}
+
+    # ------------------------------------------------------------------ state
+    def diag_into(self, double[::1] out):
+        self.ctrl.diag_into(out)
+
+    @property
+    def command_currents(self):
+        return np.array([self.cmd.valve_current_a[j] for j in range(3)])
+
+    @property
+    def codec_obj(self):
+        return self.codec
+
+    def bus_stats(self):
+        counts = dict(self.codec.counters)
+        return {"frames_sent": int(self.frames_sent), "frames_received": int(self.frames_received),
+                "frames_rejected": int(self.frames_rejected), "missing_frames": int(self.missing_frames),
+                "rejected_by_reason": counts}

@@ -1,0 +1,205 @@
+"""The controller against the simulated arm over a CAN bus (`--transport virtual|socketcan`).
+
+virtual   the plant simulator runs in a thread of this process (python-can's virtual
+          bus is in-process only), the controller node in the main thread;
+socketcan the plant simulator runs as its own process (`hdfra-hil plant`), the
+          controller in this one; both on a kernel interface (vcan0, can0).
+lockstep  the node sends SYNC k, waits for the frames the schedule says answer it, steps
+          the controller, sends the setpoints; the plant advances one substep per SYNC.
+realtime  the node runs inside hdfra_rt.rt's fixed-step loop (absolute deadlines, timing
+          log); the plant integrates against the wall clock.
+Metrics come from the plant's ground truth, never from what the controller believes.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+
+import numpy as np
+
+from hdfra_rt.can.bus import open_bus
+from hdfra_rt.can.codec import ControllerCodec
+from hdfra_rt.can.schedule import default_schedule
+from hdfra_rt.config.controller import load_controller_config
+from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
+from hdfra_rt.errors import DeviceError, UserError
+from hdfra_rt.node import ControllerNode
+
+from .closed_loop import RunResult, _result
+from .plant.params import load_plant_params
+from .plant_sim import PlantSimulator
+from .trajectory import reference_table
+
+BOOT_TIMEOUT_S = 10.0
+
+
+class _Recorder:
+    """Per-substep log of the node's commands and diagnostics (preallocated)."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.current = np.zeros((n, 3))
+        self.diag = np.zeros((n, DIAG_SIZE))
+        self.status = np.zeros(n, dtype=np.int64)
+
+    def __call__(self, node) -> None:
+        k = node.k
+        if 0 <= k < self.n:
+            self.current[k] = node.command_currents
+            node.diag_into(self.diag[k])
+            self.status[k] = node.last_status
+
+
+def _plant_process(spec: str, scenario, mode: str, seed: int, duration: float, truth_path: str,
+                   plant_file: str | None, plant_set: list[str], ctrl_cfg) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "hil", "plant", "--bus", spec, "--mode", mode, "--scenario", scenario.name,
+           "--seed", str(seed), "--duration", repr(duration), "--truth", truth_path,
+           "--substeps", str(ctrl_cfg.substeps), "--major-period-ms", repr(ctrl_cfg.major_period_s * 1e3)]
+    if plant_file:
+        cmd += ["--plant", plant_file]
+    for s in plant_set:
+        cmd += ["--set", s]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str = "lockstep",
+            plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, channel=None,
+            capture=None, rt_priority=None, faults=None, progress=None, timing_log=None,
+            plant_overrides: list[str] | None = None) -> RunResult:
+    plant_params = plant_params or load_plant_params()
+    ctrl_cfg = ctrl_cfg or load_controller_config()
+    duration = float(duration_s if duration_s is not None else scenario.duration_s)
+    h = ctrl_cfg.substep_s
+    n = int(round(duration / h))
+    if transport == "virtual":
+        spec = f"virtual:{channel or 'hdfra-' + uuid.uuid4().hex[:8]}"
+    elif transport == "socketcan":
+        spec = f"socketcan:{channel or 'vcan0'}"
+    else:
+        raise UserError(f"--transport {transport}: expected virtual or socketcan here")
+    if faults:
+        raise UserError("--fault needs the safety supervisor build (not in this version)")
+
+    table = reference_table(trajectory or scenario.trajectory, duration + 2 * h, h)
+    ctrl = make_controller(controller, ctrl_cfg)
+    ctrl.set_reference(table, h)
+    schedule = default_schedule(ctrl_cfg.major_period_s, ctrl_cfg.substeps)
+    codec = ControllerCodec()
+    rec = _Recorder(n + 1)
+
+    sim = proc = None
+    truth_path = None
+    # the controller listens before the plant boots (the boot-up heartbeats are sent once)
+    bus = open_bus(spec, rx_ids=codec.rx_ids, capture=capture)
+    # the plant: a thread here (virtual) or a process of its own (socketcan)
+    if transport == "virtual":
+        sim = PlantSimulator(spec, plant_params, scenario, mode, scenario.seed, duration_s=duration + h,
+                             major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps,
+                             record_frames=False)
+        sim.start()
+        sim.ready.wait(5.0)
+    else:
+        truth_path = os.path.join(tempfile.mkdtemp(prefix="hdfra-truth-"), "truth.npz")
+        proc = _plant_process(spec, scenario, mode, scenario.seed, duration + h, truth_path,
+                              getattr(plant_params, "source", None) if plant_params.source.endswith(".toml")
+                              and "default_plant" not in plant_params.source else None,
+                              plant_overrides or [], ctrl_cfg)
+    node = ControllerNode(bus, ctrl, schedule, codec, on_substep=rec)
+    timing = None
+    wall0 = time.perf_counter()
+    try:
+        try:
+            node.boot(BOOT_TIMEOUT_S if transport == "virtual" else 300.0)
+        except DeviceError:
+            if proc is not None and proc.poll() is not None:
+                raise DeviceError(f"the plant process exited: {proc.stderr.read().strip()[-500:]}") from None
+            raise
+        if mode == "lockstep":
+            for k in range(n):
+                node.lockstep_substep(2.0 if transport == "virtual" else 30.0)
+                if progress and k % 500 == 0:
+                    progress(k / n)
+        else:
+            timing = _run_realtime(node, ctrl_cfg, duration, rt_priority, timing_log, progress)
+    finally:
+        node.safe_stop()
+        wall = time.perf_counter() - wall0
+        bus_stats = node.bus_stats()
+        bus_stats["adapter"] = bus.stats.as_dict()
+        bus.shutdown()
+        if sim is not None:
+            sim.stop()
+            sim.join(10.0)
+        if proc is not None:
+            try:
+                proc.wait(60.0)
+            except subprocess.TimeoutExpired:
+                proc.terminate()
+                proc.wait(10.0)
+    truth = sim.ground_truth() if sim is not None else _load_truth(truth_path, proc)
+    return _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mode, table, truth, rec,
+                               node, wall, bus_stats, schedule, timing)
+
+
+def _load_truth(path, proc) -> dict:
+    if not path or not os.path.exists(path):
+        err = proc.stderr.read() if proc is not None and proc.stderr else ""
+        raise DeviceError(f"the plant process left no ground truth ({err.strip()[-300:]})")
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _run_realtime(node, ctrl_cfg, duration, rt_priority, timing_log, progress) -> dict:
+    from hdfra_rt.rt import loop as rtloop
+    from hdfra_rt.rt.report import load_and_analyze
+    from hdfra_rt.rt.rtsettings import RtSettings
+    from hdfra_rt.rt.runtime import Runtime
+    from hdfra_rt.rt.schedule import Schedule as RtSchedule
+
+    path = timing_log or os.path.join(tempfile.mkdtemp(prefix="hdfra-timing-"), "run.htl")
+    sched = RtSchedule(major_period_ns=int(round(ctrl_cfg.major_period_s * 1e9)), substeps=ctrl_cfg.substeps)
+    settings = RtSettings(priority=rt_priority) if rt_priority else RtSettings()
+    rt = Runtime(sched, lambda _s: rtloop.PyWorkerAdapter(node), settings=settings, timing_log=path,
+                 duration_s=duration, progress=False)
+    rt.run()
+    _header, _records, figures = load_and_analyze(path)
+    figures["log"] = path
+    return figures
+
+
+def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mode, table, truth, rec, node,
+                        wall, bus_stats, schedule, timing) -> RunResult:
+    h = ctrl_cfg.substep_s
+    t_all = np.asarray(truth["t"])
+    q = np.asarray(truth["q"])
+    qd = np.asarray(truth["qd"])
+    # truth row n is the state at SYNC n (t = n h); use rows 1..N like the direct path
+    if mode == "lockstep":
+        idx = np.arange(1, min(len(t_all), rec.n))
+    else:
+        idx = np.arange(1, len(t_all))
+    t = t_all[idx]
+    gamma = q[idx, :3]
+    modal = q[idx, 3:5]
+    k_of = np.clip(np.round(t / h).astype(int), 0, table.shape[0] - 1)
+    gamma_d = table[k_of, :, 0]
+    # the controller's command and diagnostics at the substep just before each sample
+    k_cmd = np.clip(k_of - 1, 0, rec.n - 1)
+    current = rec.current[k_cmd]
+    diag = rec.diag[k_cmd]
+    sl = diag_slices()
+    acc = np.gradient(qd[:, :3], t_all, axis=0)[idx] if len(t_all) > 2 else np.zeros_like(gamma)
+    x3_true = acc - diag[:, sl["nu"]]
+    res = _result(controller, scenario, ctrl_cfg, duration, transport, mode, t, gamma, gamma_d, current, diag,
+                  x3_true, modal, np.asarray(truth.get("d_acc", np.zeros((len(t_all), 3))))[idx], wall,
+                  int(node.status_any))
+    load = schedule.report()
+    bus_stats["load_1mbit"] = load.get("load_1mbit")
+    res.summary["bus"] = bus_stats
+    if timing is not None:
+        res.summary["timing"] = timing
+    return res
