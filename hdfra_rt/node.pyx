@@ -64,6 +64,11 @@ cdef class ControllerNode:
     cdef readonly dict cw         # control-word, NMT command and NMT state codes, from the DBC
     cdef readonly dict nmt_cmd
     cdef readonly dict nmt_state
+    cdef public bint lockstep     # io_and_step waits for this SYNC's answers (simulated clock)
+    cdef public double lockstep_timeout_s
+    cdef public double answer_timeout_s
+    cdef readonly long late_frames
+    cdef object clock
 
     def __init__(self, bus, controller, schedule, codec=None, on_substep=None):
         self.bus = bus
@@ -92,6 +97,10 @@ cdef class ControllerNode:
         self.have_all = 0
         self.on_substep = on_substep
         self.safety = None
+        self.lockstep = False
+        self.lockstep_timeout_s = 2.0
+        self.answer_timeout_s = 0.0008
+        self.clock = None
 
     # ------------------------------------------------------------------ frames out
     cdef bint _send(self, uint32_t frame_id, const uint8_t* data, int n):
@@ -152,14 +161,17 @@ cdef class ControllerNode:
         for msg in self.bus.drain(max_frames):
             self._take(msg)
 
-    def wait_for(self, frozenset ids, double timeout_s):
-        """Receive until every id in `ids` has been accepted (lockstep), or the timeout."""
+    def wait_for(self, frozenset ids, double timeout_s, bint count_missing=True):
+        """Receive until every id in `ids` has been accepted, or the timeout."""
         cdef set pending = set(ids)
         deadline = time.perf_counter() + timeout_s
         while pending:
             left = deadline - time.perf_counter()
             if left <= 0:
-                self.missing_frames += len(pending)
+                if count_missing:
+                    self.missing_frames += len(pending)
+                else:
+                    self.late_frames += len(pending)
                 return False
             msg = self.bus.recv(min(left, 0.05))
             if msg is None:
@@ -185,8 +197,9 @@ cdef class ControllerNode:
             health = self.codec.node_health()
             seen = {name for name in wanted if health["nodes"].get(name, {}).get("heartbeats", 0) > 0}
         self.send_nmt(self.nmt_cmd["START"], 0)
-        self.send_control_words(self.cw["DEVICE_MODE_ACTIVE"])
         self.send_heartbeat()
+        # the valves are enabled from the first substep on, once setpoints flow: their
+        # setpoint watchdog starts at enable, and the loop may start well after boot
 
     # ------------------------------------------------------------------ one substep
     cdef int _after_io(self):
@@ -212,7 +225,7 @@ cdef class ControllerNode:
         self.status_any |= status
         self._send_setpoints()
         # 10 Hz: control words (level-triggered enable) and the controller heartbeat
-        if self.k % (10 * self.substeps) == 5:
+        if self.k == 0 or self.k % (10 * self.substeps) == 5:
             self.send_control_words(self.cw["DEVICE_MODE_ACTIVE"])
         if self.k % (10 * self.substeps) == 7:
             self.send_heartbeat()
@@ -235,18 +248,41 @@ cdef class ControllerNode:
         self.wait_for(self.expected[self.k % self.hyper], timeout_s)
         return self._after_io()
 
+    def attach(self, clock, schedule):
+        self.clock = clock
+
     def io_and_step(self, substep_index, major_index, t_sched_s):
-        """Real-time worker interface (hdfra_rt.rt.loop.PyWorkerAdapter)."""
+        """Worker interface of hdfra_rt.rt.loop (PyWorkerAdapter).
+
+        Real time: SYNC, drain what has arrived, step, send. Lockstep (simulated clock):
+        SYNC, wait for this SYNC's answers, step, send; the record's drained/done times
+        are the wake time plus the wall-clock durations of those two phases."""
         from hdfra_rt.rt.loop import StepResult
 
         sent0, recv0, rej0 = self.frames_sent, self.frames_received, self.frames_rejected
-        self.k = substep_index
+        # the substep count since the loop's start (the loop passes the index within the
+        # major cycle; after an overrun the skipped periods are skipped here too)
+        self.k = <long>(t_sched_s / self.substep_s + 0.5)
+        w0 = time.monotonic_ns()
         self._send_sync()
-        self.drain()
-        t_drained = time.monotonic_ns()
+        if self.lockstep:
+            self.wait_for(self.expected[self.k % self.hyper], self.lockstep_timeout_s)
+        else:
+            # the devices answer a SYNC within a few hundred microseconds: wait for this
+            # SYNC's process data up to answer_timeout_s, then go on with what arrived
+            # (a late frame is used in the next substep; the safety chain sees the gap)
+            self.wait_for(self.expected[self.k % self.hyper], self.answer_timeout_s, False)
+            self.drain()
+        w1 = time.monotonic_ns()
         self._after_io()
+        w2 = time.monotonic_ns()
+        if self.lockstep and self.clock is not None:
+            base = self.clock.now_ns()
+            t_drained, t_done = base + (w1 - w0), base + (w2 - w0)
+        else:
+            t_drained, t_done = w1, w2
         return StepResult(self.frames_sent - sent0, self.frames_received - recv0,
-                          self.frames_rejected - rej0, t_drained, time.monotonic_ns(), 0)
+                          self.frames_rejected - rej0, t_drained, t_done, 0)
 
     def safe_stop(self):
         """Zero setpoints, valves DISABLED (fail-safe spool), NMT STOP all."""
@@ -281,4 +317,5 @@ cdef class ControllerNode:
         counts = dict(self.codec.counters)
         return {"frames_sent": int(self.frames_sent), "frames_received": int(self.frames_received),
                 "frames_rejected": int(self.frames_rejected), "missing_frames": int(self.missing_frames),
+                "late_frames": int(self.late_frames),
                 "rejected_by_reason": counts}

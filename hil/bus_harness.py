@@ -40,8 +40,9 @@ BOOT_TIMEOUT_S = 10.0
 class _Recorder:
     """Per-substep log of the node's commands and diagnostics (preallocated)."""
 
-    def __init__(self, n: int):
+    def __init__(self, n: int, progress=None):
         self.n = n
+        self.progress = progress
         self.current = np.zeros((n, 3))
         self.diag = np.zeros((n, DIAG_SIZE))
         self.status = np.zeros(n, dtype=np.int64)
@@ -52,6 +53,8 @@ class _Recorder:
             self.current[k] = node.command_currents
             node.diag_into(self.diag[k])
             self.status[k] = node.last_status
+            if self.progress is not None and k % 500 == 0:
+                self.progress(k / self.n)
 
 
 def _plant_process(spec: str, scenario, mode: str, seed: int, duration: float, truth_path: str,
@@ -89,7 +92,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     ctrl.set_reference(table, h)
     schedule = default_schedule(ctrl_cfg.major_period_s, ctrl_cfg.substeps)
     codec = ControllerCodec()
-    rec = _Recorder(n + 1)
+    rec = _Recorder(n + 1, progress)
 
     sim = proc = None
     truth_path = None
@@ -97,14 +100,17 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     bus = open_bus(spec, rx_ids=codec.rx_ids, capture=capture)
     # the plant: a thread here (virtual) or a process of its own (socketcan)
     if transport == "virtual":
-        sim = PlantSimulator(spec, plant_params, scenario, mode, scenario.seed, duration_s=duration + h,
+        # lockstep: the plant stops after the last SYNC; realtime: it runs until stopped
+        sim = PlantSimulator(spec, plant_params, scenario, mode, scenario.seed,
+                             duration_s=duration + h if mode == "lockstep" else None,
                              major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps,
                              record_frames=False)
         sim.start()
         sim.ready.wait(5.0)
     else:
         truth_path = os.path.join(tempfile.mkdtemp(prefix="hdfra-truth-"), "truth.npz")
-        proc = _plant_process(spec, scenario, mode, scenario.seed, duration + h, truth_path,
+        proc = _plant_process(spec, scenario, mode, scenario.seed, duration + (h if mode == "lockstep" else 30.0),
+                              truth_path,
                               getattr(plant_params, "source", None) if plant_params.source.endswith(".toml")
                               and "default_plant" not in plant_params.source else None,
                               plant_overrides or [], ctrl_cfg)
@@ -118,13 +124,9 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
             if proc is not None and proc.poll() is not None:
                 raise DeviceError(f"the plant process exited: {proc.stderr.read().strip()[-500:]}") from None
             raise
-        if mode == "lockstep":
-            for k in range(n):
-                node.lockstep_substep(2.0 if transport == "virtual" else 30.0)
-                if progress and k % 500 == 0:
-                    progress(k / n)
-        else:
-            timing = _run_realtime(node, ctrl_cfg, duration, rt_priority, timing_log, progress)
+        node.lockstep = mode == "lockstep"
+        node.lockstep_timeout_s = 2.0 if transport == "virtual" else 30.0
+        timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress)
     finally:
         node.safe_stop()
         wall = time.perf_counter() - wall0
@@ -153,7 +155,11 @@ def _load_truth(path, proc) -> dict:
         return {k: z[k] for k in z.files}
 
 
-def _run_realtime(node, ctrl_cfg, duration, rt_priority, timing_log, progress) -> dict:
+def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress) -> dict:
+    """The node inside hdfra_rt.rt's loop: absolute deadlines on the monotonic clock
+    (realtime) or a simulated clock that never sleeps (lockstep). Either way the run
+    leaves a timing log; its figures are returned (wall-clock ones only mean something
+    in realtime)."""
     from hdfra_rt.rt import loop as rtloop
     from hdfra_rt.rt.report import load_and_analyze
     from hdfra_rt.rt.rtsettings import RtSettings
@@ -161,13 +167,19 @@ def _run_realtime(node, ctrl_cfg, duration, rt_priority, timing_log, progress) -
     from hdfra_rt.rt.schedule import Schedule as RtSchedule
 
     path = timing_log or os.path.join(tempfile.mkdtemp(prefix="hdfra-timing-"), "run.htl")
+    if os.path.dirname(path):
+        os.makedirs(os.path.dirname(path), exist_ok=True)
     sched = RtSchedule(major_period_ns=int(round(ctrl_cfg.major_period_s * 1e9)), substeps=ctrl_cfg.substeps)
     settings = RtSettings(priority=rt_priority) if rt_priority else RtSettings()
+    clock = rtloop.SimClock() if mode == "lockstep" else None
     rt = Runtime(sched, lambda _s: rtloop.PyWorkerAdapter(node), settings=settings, timing_log=path,
-                 duration_s=duration, progress=False)
-    rt.run()
+                 max_cycles=n, progress=False, clock=clock, install_signals=False)
+    result = rt.run()
+    if result.stop_reason != "done":
+        raise UserError(f"the controller loop stopped early: {result.stop_reason}")
     _header, _records, figures = load_and_analyze(path)
     figures["log"] = path
+    figures["clock"] = "simulated" if mode == "lockstep" else "monotonic"
     return figures
 
 
@@ -177,22 +189,22 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
     t_all = np.asarray(truth["t"])
     q = np.asarray(truth["q"])
     qd = np.asarray(truth["qd"])
-    # truth row n is the state at SYNC n (t = n h); use rows 1..N like the direct path
-    if mode == "lockstep":
-        idx = np.arange(1, min(len(t_all), rec.n))
-    else:
-        idx = np.arange(1, len(t_all))
-    t = t_all[idx]
+    # truth row n is the plant at SYNC n (the n-th SYNC the controller sent, also in real
+    # time, where the plant integrates against the wall clock between SYNCs); use rows
+    # 1..N like the direct path: the error of sample n is against gamma_d(n h)
+    idx = np.arange(1, min(len(t_all), rec.n))
+    t = idx * h
     gamma = q[idx, :3]
     modal = q[idx, 3:5]
-    k_of = np.clip(np.round(t / h).astype(int), 0, table.shape[0] - 1)
+    k_of = np.clip(idx, 0, table.shape[0] - 1)
     gamma_d = table[k_of, :, 0]
     # the controller's command and diagnostics at the substep just before each sample
     k_cmd = np.clip(k_of - 1, 0, rec.n - 1)
     current = rec.current[k_cmd]
     diag = rec.diag[k_cmd]
     sl = diag_slices()
-    acc = np.gradient(qd[:, :3], t_all, axis=0)[idx] if len(t_all) > 2 else np.zeros_like(gamma)
+    acc = np.gradient(qd[:, :3], t_all, axis=0)[idx] if len(t_all) > 2 and np.all(np.diff(t_all) > 0) \
+        else np.zeros_like(gamma)
     x3_true = acc - diag[:, sl["nu"]]
     res = _result(controller, scenario, ctrl_cfg, duration, transport, mode, t, gamma, gamma_d, current, diag,
                   x3_true, modal, np.asarray(truth.get("d_acc", np.zeros((len(t_all), 3))))[idx], wall,

@@ -10,7 +10,7 @@ from .scenarios import get_scenario
 def run_case(controller: str, scenario_name: str, *, transport: str = "direct", mode: str = "lockstep",
              plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, seed: int = 0,
              channel: str | None = None, capture: str | None = None, rt_priority: int | None = None,
-             faults=None, progress=None):
+             faults=None, progress=None, timing_log: str | None = None):
     scenario = get_scenario(scenario_name, seed)
     if transport == "direct":
         if mode != "lockstep":
@@ -24,4 +24,5 @@ def run_case(controller: str, scenario_name: str, *, transport: str = "direct", 
         raise UserError(f"bus transport unavailable: {exc}") from None
     return run_bus(controller, scenario, transport=transport, mode=mode, plant_params=plant_params,
                    ctrl_cfg=ctrl_cfg, trajectory=trajectory, duration_s=duration_s, channel=channel,
-                   capture=capture, rt_priority=rt_priority, faults=faults, progress=progress)
+                   capture=capture, rt_priority=rt_priority, faults=faults, progress=progress,
+                   timing_log=timing_log)

@@ -174,6 +174,7 @@ cdef class Supervisor:
     cdef readonly tuple input_names
     cdef SafetyEvent ring[SAFETY_EVENT_CAP]
     cdef uint64_t n_events
+    cdef uint32_t last_refused
     cdef SafetyIn inp
     # attached codec (optional): pointers into its C state, the object kept alive
     cdef object codec

@@ -287,6 +287,7 @@ cdef class Supervisor:
         memset(&self.inp, 0, sizeof(SafetyIn))
         memset(self.ring, 0, sizeof(self.ring))
         self.n_events = 0
+        self.last_refused = 0
         for i in range(SAFETY_MAX_NODES):
             self.inp.nmt_state[i] = 0xFF
         for i in range(SAFETY_N_CAUSES):
@@ -429,6 +430,25 @@ cdef class Supervisor:
                 s.miss[m] *= dec
         armed_grace = s.state == SAFETY_ARMED and t >= s.t_arm + p.grace_s - EPS_T
 
+        # ---- the devices' own diagnosis first (the root cause when several rules fire)
+        for d in range(p.n_nodes):
+            if inp.emcy_count[d] != s.emcy_prev[d]:
+                s.emcy_prev[d] = inp.emcy_count[d]
+                if inp.emcy_code[d] != 0:
+                    self._cause(CAUSE_EMCY, d, inp.emcy_code[d], inp.emcy_code[d], 0.0)
+        for j in range(3):
+            if s.seen[j] or (fm & p.fresh_bit[j]):
+                if inp.encoder_status[j] == p.enc_alarm:
+                    self._cause(CAUSE_SENSOR_STATUS, j, inp.encoder_status[j], inp.encoder_status[j], 0.0)
+            if s.seen[3 + j] or (fm & p.fresh_bit[3 + j]):
+                c = inp.pressure_status[j]
+                if c == p.sensor_fault or c == p.sensor_over_range:
+                    self._cause(CAUSE_SENSOR_STATUS, 3 + j, c, c, 0.0)
+        if s.seen[6] or (fm & p.fresh_bit[6]):
+            c = inp.strain_status
+            if c == p.sensor_fault or c == p.sensor_over_range:
+                self._cause(CAUSE_SENSOR_STATUS, 6, c, c, 0.0)
+
         # ---- fresh cyclic inputs: gaps (misses), synchronous window, stuck, speed
         for m in range(SAFETY_N_MON):
             if not (fm & p.fresh_bit[m]):
@@ -511,10 +531,6 @@ cdef class Supervisor:
                 gap = t - s.hb_last_t[d]
                 if gap > lim + EPS_T:
                     self._cause(CAUSE_HEARTBEAT, d, 0, gap, lim)
-            if inp.emcy_count[d] != s.emcy_prev[d]:
-                s.emcy_prev[d] = inp.emcy_count[d]
-                if inp.emcy_code[d] != 0:
-                    self._cause(CAUSE_EMCY, d, inp.emcy_code[d], inp.emcy_code[d], 0.0)
 
         # ---- held values: valve status, sensor status, limits, finiteness, stuck
         for j in range(3):
@@ -525,8 +541,6 @@ cdef class Supervisor:
                 elif p.require_active and armed_grace and c != p.sw_active:
                     self._cause(CAUSE_VALVE_STATE, 7 + j, c, c, p.sw_active)
             if s.seen[j]:
-                if inp.encoder_status[j] == p.enc_alarm:
-                    self._cause(CAUSE_SENSOR_STATUS, j, inp.encoder_status[j], inp.encoder_status[j], 0.0)
                 x = meas.joint_pos_rad[j]
                 if not isfinite(x):
                     self._cause(CAUSE_NONFINITE_INPUT, j, 0, x, 0.0)
@@ -535,9 +549,6 @@ cdef class Supervisor:
                 elif x > p.pos_max[j]:
                     self._cause(CAUSE_POSITION_LIMIT, j, 0, x, p.pos_max[j])
             if s.seen[3 + j]:
-                c = inp.pressure_status[j]
-                if c == p.sensor_fault or c == p.sensor_over_range:
-                    self._cause(CAUSE_SENSOR_STATUS, 3 + j, c, c, 0.0)
                 for ch in range(2):
                     x = meas.p_a_pa[j] if ch == 0 else meas.p_b_pa[j]
                     if not isfinite(x):
@@ -547,9 +558,6 @@ cdef class Supervisor:
                     elif s.low_since[2 * j + ch] >= 0 and t - s.low_since[2 * j + ch] + EPS_T >= p.p_min_persist_s:
                         self._cause(CAUSE_PRESSURE_LIMIT, 3 + j, ch, x, p.p_min)
         if s.seen[6]:
-            c = inp.strain_status
-            if c == p.sensor_fault or c == p.sensor_over_range:
-                self._cause(CAUSE_SENSOR_STATUS, 6, c, c, 0.0)
             for ch in range(2):
                 if not isfinite(meas.strain[ch]):
                     self._cause(CAUSE_NONFINITE_INPUT, 6, ch, meas.strain[ch], 0.0)
@@ -725,12 +733,14 @@ cdef class Supervisor:
     def _arm(self, int kind, double t_s):
         cdef uint32_t mask
         if not self.s.started:
-            self._event(EV_REFUSED, CAUSE_NOT_SEEN, -1, 1 << CAUSE_NOT_SEEN, 0.0, 0.0, t_s)
             return False, ["not_seen (no check yet)"]
         mask = self._persisting(self.s.t_prev)
         if mask:
-            self._event(EV_REFUSED, CAUSE_NONE, -1, <int>mask, 0.0, 0.0, t_s)
+            if mask != self.last_refused:      # one event per distinct refusal, not per poll
+                self._event(EV_REFUSED, CAUSE_NONE, -1, <int>mask, 0.0, 0.0, t_s)
+            self.last_refused = mask
             return False, [CAUSE_NAMES[c] for c in range(SAFETY_N_CAUSES) if mask & (1u << c)]
+        self.last_refused = 0
         self.s.state = SAFETY_ARMED
         self.s.t_arm = t_s
         self.s.sat_since = -1.0

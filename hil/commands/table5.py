@@ -33,18 +33,26 @@ def run(args: argparse.Namespace) -> int:
     out_dir = args.out or os.path.join("out", "table5")
     runs, results = [], {}
     bar = Progress("table5", total=len(CASES), enabled=not args.no_progress)
+    on_bus = args.transport != "direct"
+    if on_bus:
+        os.makedirs(out_dir, exist_ok=True)
     for i, (scen, ctl) in enumerate(CASES):
-        capture = None
-        if args.capture:
-            root, ext = os.path.splitext(args.capture)
+        capture = timing_log = None
+        if on_bus:
+            # every frame of every case in candump format, and the loop's timing log
+            root, ext = os.path.splitext(args.capture or os.path.join(out_dir, "capture.log"))
             capture = f"{root}_{ctl}_{scen}{ext or '.log'}"
+            timing_log = os.path.join(out_dir, f"timing_{ctl}_{scen}.htl")
         result = run_case(ctl, scen, transport=args.transport, mode=args.mode, plant_params=plant,
                           ctrl_cfg=ctrl, duration_s=duration, seed=args.seed, channel=args.channel,
-                          capture=capture, rt_priority=args.rt_priority,
+                          capture=capture, rt_priority=args.rt_priority, timing_log=timing_log,
                           progress=lambda f, i=i, s=scen, c=ctl: bar.update(i + f, f"{c} {s}"))
+        if capture:
+            result.summary["capture"] = capture
         runs.append(result.summary)
         results[(scen, ctl)] = result
     bar.close()
+    reports = _timing_reports(runs, out_dir) if on_bus else []
     plots = plot_results(results, out_dir)
     bars = check_bars(runs)
     doc = {"runs": runs, "paper": paper_json(), "bars": [{"name": n, "pass": ok, "detail": d} for n, ok, d in bars],
@@ -54,4 +62,25 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(runs), file=stream)
     print(format_bars(bars), file=stream)
     print(f"plots: {', '.join(plots)}", file=stream)
+    if on_bus:
+        print(f"captures (candump .log, decode with `cantools decode can_dbc/hdfra.dbc`): "
+              f"{os.path.join(out_dir, 'capture_*.log')}", file=stream)
+        print(f"timing reports: {', '.join(reports)}", file=stream)
     return 0
+
+
+def _timing_reports(runs: list[dict], out_dir: str) -> list[str]:
+    """A timing report (text) next to each run's timing log."""
+    from hdfra_rt.rt.report import format_text, load_and_analyze
+
+    written = []
+    for r in runs:
+        log = r.get("timing", {}).get("log")
+        if not log or not os.path.exists(log):
+            continue
+        header, _rec, analysis = load_and_analyze(log)
+        path = os.path.splitext(log)[0] + ".txt"
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(format_text(header, analysis, log) + "\n")
+        written.append(path)
+    return written

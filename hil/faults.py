@@ -1,0 +1,686 @@
+"""Fault injection for the HIL rig: specifications, a frame-level injector on the plant
+simulator's device frames, and device-level hooks on ``hil.devices.DeviceSet``.
+
+Grammar of one ``--fault SPEC`` (repeatable; docs/safety.md has the table)::
+
+    SPEC   := KIND [":" ARG] ["@" ONSET ["+" DURATION]] ("," KEY "=" VALUE)*
+    ONSET, DURATION := number [s | ms]          (default unit s; no "@": from t = 0)
+    ARG    := probability (0..1) | target | duration (delay)
+
+    drop:0.05                  every device frame dropped with probability 0.05
+    drop:EncoderJ2@2s+0.5s     every EncoderJ2 frame dropped in [2.0, 2.5) s (also 0x1A1)
+    drop:EncoderJ2@2s,p=0.3    ... with probability 0.3
+    delay:5ms@2s               every device frame held back 5 ms (whole substeps); ,id=TARGET limits it
+    duplicate:0.1  duplicate:PressureJ1@2s       frames sent twice (the copy repeats the counter)
+    reorder:0.05   reorder:EncoderJ1@2s          a frame held back behind the next frame of its id
+    crc:PressureJ1@2s  crc:0.01                  CRC byte corrupted (E2E messages only)
+    stuck-counter:EncoderJ3@2s                   alive counter frozen, CRC still valid
+    timeout:PressureJ1@2s      the TPDO stops (aliases: encoder-timeout:J2, pressure-timeout:J1,
+                               strain-timeout, valve-status-timeout:J3)
+    sensor-stuck:pressure-J1@2s   the node repeats its last reading (encoder-Jx, pressure-Jx, strain)
+    sensor-nan:encoder-J1@2s      a NaN inside the sensor: status ALARM/FAULT, EMCY SENSOR, value at
+                                  the signal's lower end (NaN cannot travel in an integer signal)
+    sensor-range:pressure-J2@2s   a reading beyond the sensor's range (,value=X): clamped, status
+                                  OVER_RANGE (encoder: ALARM), EMCY
+    node-silence:ValveJ1@2s       no frame at all from the node (TPDO, heartbeat, EMCY)
+    amp-fault:J3@2s               the amplifier goes FAULT_DISABLED and sends EMCY (,code=NAME)
+    estop@2s[+1s]                 an external E-stop: EStop ACTIVE on the bus (every major cycle),
+                                  the amplifiers act on it (,reason=NAME)
+    bus-error@2s+0.1s             CAN error frames, ,rate=N per substep (1), ,p=P frames lost (0)
+    kill-plant@2s                 the plant process dies: nothing more from any device
+    kill-controller@2s            the controller process is killed (callback of the harness)
+
+Wiring in the plant simulator (per SYNC n at node time t; ``k`` below is the SYNC count n,
+monotonic, so delays are exact substeps in lockstep)::
+
+    inj.before_sync(n, t, devices)          # device-level hooks, before the devices sample
+    res = devices.sync(k_schedule, truth, t)
+    frames = inj.on_sync(n, t, res.frames, devices)
+    send_frames(bus, frames)                # ErrorFrame items become error frames
+    ... asynchronous responses: send_frames(bus, inj.filter_async(t, frames))
+
+Random decisions come from one ``random.Random`` per fault seeded from (seed, index):
+deterministic for a seed, and adding a fault does not change the others' draws.
+"""
+from __future__ import annotations
+
+import math
+import random
+import re
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, NamedTuple
+
+from hdfra_rt.errors import UserError
+
+FRAME_KINDS = ("drop", "delay", "duplicate", "reorder", "crc", "stuck-counter", "timeout",
+               "node-silence", "bus-error", "kill-plant")
+DEVICE_KINDS = ("sensor-stuck", "sensor-nan", "sensor-range", "amp-fault", "estop")
+PROCESS_KINDS = ("kill-controller",)
+KINDS = FRAME_KINDS + DEVICE_KINDS + PROCESS_KINDS
+ALIASES = {"encoder-timeout": "Encoder", "pressure-timeout": "Pressure",
+           "valve-status-timeout": "ValveStatus", "strain-timeout": "StrainL3"}
+#: which kinds take a probability, a target, a duration as ARG
+_PROB_OR_TARGET = ("drop", "duplicate", "reorder", "crc")
+_TARGET = ("stuck-counter", "timeout", "node-silence", "sensor-stuck", "sensor-nan", "sensor-range",
+           "amp-fault")
+_NO_ARG = ("estop", "bus-error", "kill-plant", "kill-controller")
+_PARAMS = {"drop": {"p"}, "delay": {"id"}, "duplicate": {"p"}, "reorder": {"p"}, "crc": {"p"},
+           "sensor-range": {"value"}, "amp-fault": {"code"}, "estop": {"reason"},
+           "bus-error": {"rate", "p"}}
+SENSOR_DEFAULT_RANGE = {"encoder": 30.0, "pressure": 40e6, "strain": 5e-3}
+
+# Linux CAN error classes (hdfra_rt.can.bus): protocol violation + bus error
+CAN_ERR_PROT_BUSERROR = 0x008 | 0x080
+
+
+class ErrorFrame(NamedTuple):
+    """A CAN error frame in a frame list (unpacks like (frame_id, data)): ``frame_id``
+    is the error class (linux/can/error.h), sent with ``is_error_frame`` set."""
+
+    frame_id: int = CAN_ERR_PROT_BUSERROR
+    data: bytes = bytes(8)
+
+
+@dataclass(frozen=True)
+class Fault:
+    kind: str
+    spec: str
+    onset_s: float = 0.0
+    duration_s: float | None = None          # None: until the end of the run
+    probability: float | None = None
+    target: str | None = None                # DBC message, node, sensor (kind-specific)
+    frame_ids: tuple[int, ...] = ()          # frames the fault acts on (empty: all device frames)
+    delay_s: float = 0.0
+    params: dict = field(default_factory=dict)
+
+    @property
+    def end_s(self) -> float:
+        return math.inf if self.duration_s is None else self.onset_s + self.duration_s
+
+    def active(self, t: float) -> bool:
+        return self.onset_s - 1e-9 <= t < self.end_s - 1e-9
+
+
+def _bad(spec: str, problem: str) -> UserError:
+    return UserError(f"--fault {spec!r}: {problem}")
+
+
+def _time(spec: str, text: str, what: str) -> float:
+    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(ms|s)?\s*", text)
+    if not m:
+        raise _bad(spec, f"{what} {text!r} is not a time (e.g. 2.0s, 500ms)")
+    v = float(m.group(1)) * (1e-3 if m.group(2) == "ms" else 1.0)
+    if not math.isfinite(v) or v > 1e6:
+        raise _bad(spec, f"{what} {text!r} is out of range")
+    return v
+
+
+def _prob(spec: str, text: str) -> float:
+    try:
+        p = float(text)
+    except ValueError:
+        raise _bad(spec, f"{text!r} is not a probability") from None
+    if not 0.0 <= p <= 1.0:
+        raise _bad(spec, f"probability {p:g} outside 0..1")
+    return p
+
+
+def _db(db):
+    if db is None:
+        from hdfra_rt.can.dbc import load_dbc
+
+        db = load_dbc()
+    return db
+
+
+def _message(spec: str, db, text: str):
+    """A DBC message from a name or a frame id (0x1A1, 417)."""
+    try:
+        fid = int(text, 0)
+    except ValueError:
+        fid = None
+    try:
+        if fid is not None:
+            return db.get_message_by_frame_id(fid)
+        return db.get_message_by_name(text)
+    except KeyError:
+        raise _bad(spec, f"no DBC message {text!r}") from None
+
+
+def _device_message(spec, db, text):
+    msg = _message(spec, db, text)
+    if "Controller" in msg.senders:
+        raise _bad(spec, f"{msg.name} is sent by the controller, not by a device")
+    return msg
+
+
+def _joint(spec: str, text: str) -> int:
+    m = re.fullmatch(r"J([123])", text.strip())
+    if not m:
+        raise _bad(spec, f"{text!r} is not a joint (J1, J2, J3)")
+    return int(m.group(1)) - 1
+
+
+def _sensor(spec: str, text: str) -> tuple[str, int]:
+    t = text.strip()
+    m = re.fullmatch(r"(encoder|pressure)-?(J[123])", t, re.IGNORECASE) or \
+        re.fullmatch(r"(Encoder|Pressure)(J[123])", t)
+    if m:
+        return m.group(1).lower(), int(m.group(2)[1]) - 1
+    if t.lower() in ("strain", "strain-l3", "strainl3"):
+        return "strain", 0
+    raise _bad(spec, f"{text!r} is not a sensor (encoder-J1..J3, pressure-J1..J3, strain)")
+
+
+def parse_fault(spec: str, db=None) -> Fault:
+    """Parse one fault specification (grammar in the module docstring). Raises
+    ``UserError`` (one line naming the spec and the problem)."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise _bad(str(spec), "empty fault specification")
+    text = spec.strip()
+    head, *raw_params = text.split(",")
+    params: dict[str, str] = {}
+    for p in raw_params:
+        if "=" not in p or not p.split("=", 1)[0].strip():
+            raise _bad(spec, f"parameter {p!r} is not KEY=VALUE")
+        k, v = p.split("=", 1)
+        params[k.strip()] = v.strip()
+    when = None
+    if "@" in head:
+        head, when = head.rsplit("@", 1)
+    kind, _, arg = head.partition(":")
+    kind = kind.strip().lower()
+    arg = arg.strip()
+    alias_prefix = None
+    if kind in ALIASES:
+        alias_prefix = ALIASES[kind]
+        kind = "timeout"
+    if kind not in KINDS:
+        raise _bad(spec, f"unknown fault kind {kind!r} (one of {', '.join(KINDS + tuple(ALIASES))})")
+    allowed = _PARAMS.get(kind, set())
+    for k in params:
+        if k not in allowed:
+            raise _bad(spec, f"unknown parameter {k!r} for {kind}"
+                             + (f" (allowed: {', '.join(sorted(allowed))})" if allowed else ""))
+    onset, duration = 0.0, None
+    if when is not None:
+        on, plus, dur = when.partition("+")
+        onset = _time(spec, on, "onset")
+        if plus:
+            duration = _time(spec, dur, "duration")
+            if duration <= 0:
+                raise _bad(spec, "duration must be > 0")
+    db = _db(db)
+    prob = None
+    target = None
+    ids: tuple[int, ...] = ()
+    delay = 0.0
+    extra: dict = {}
+    if kind in _NO_ARG:
+        if arg:
+            raise _bad(spec, f"{kind} takes no argument (got {arg!r})")
+        if kind in ("kill-plant", "kill-controller", "estop") and when is None:
+            raise _bad(spec, f"{kind} needs an onset (e.g. {kind}@2s)")
+    elif kind == "delay":
+        if not arg:
+            raise _bad(spec, "delay needs a duration (e.g. delay:5ms@2s)")
+        delay = _time(spec, arg, "delay")
+        if delay <= 0:
+            raise _bad(spec, "delay must be > 0")
+        if "id" in params:
+            msg = _device_message(spec, db, params["id"])
+            target, ids = msg.name, (msg.frame_id,)
+    elif kind in _PROB_OR_TARGET:
+        if not arg:
+            raise _bad(spec, f"{kind} needs a probability or a target (e.g. {kind}:0.05)")
+        if re.fullmatch(r"[0-9.eE+-]+", arg) and not arg.lower().startswith("0x"):
+            prob = _prob(spec, arg)
+        else:
+            msg = _device_message(spec, db, arg)
+            target, ids = msg.name, (msg.frame_id,)
+            prob = _prob(spec, params["p"]) if "p" in params else 1.0
+        if kind == "crc" and target is not None:
+            if not any(s.name == "CRC" for s in db.get_message_by_name(target).signals):
+                raise _bad(spec, f"{target} has no E2E CRC")
+    elif kind in ("stuck-counter", "timeout"):
+        if not arg and alias_prefix != "StrainL3":
+            raise _bad(spec, f"{kind} needs a target message")
+        if alias_prefix is not None:
+            name = alias_prefix if alias_prefix == "StrainL3" and arg in ("", "L3", "StrainL3") else None
+            if name is None:
+                if alias_prefix == "StrainL3":
+                    raise _bad(spec, f"{arg!r}: strain-timeout takes L3 (or nothing)")
+                name = f"{alias_prefix}J{_joint(spec, arg) + 1}"
+            msg = _device_message(spec, db, name)
+        else:
+            msg = _device_message(spec, db, arg)
+        if kind == "stuck-counter" and not any(s.name == "AliveCounter" for s in msg.signals):
+            raise _bad(spec, f"{msg.name} has no alive counter")
+        target, ids = msg.name, (msg.frame_id,)
+    elif kind == "node-silence":
+        nodes = [n.name for n in db.nodes if n.name != "Controller"]
+        if arg not in nodes:
+            raise _bad(spec, f"{arg!r} is not a device node ({', '.join(nodes)})")
+        target = arg
+        ids = tuple(m.frame_id for m in db.messages if arg in m.senders)
+    elif kind in ("sensor-stuck", "sensor-nan", "sensor-range"):
+        if not arg:
+            raise _bad(spec, f"{kind} needs a sensor (encoder-J1, pressure-J2, strain)")
+        typ, j = _sensor(spec, arg)
+        target = f"{typ}-J{j + 1}" if typ != "strain" else "strain"
+        extra = {"sensor": typ, "joint": j}
+        if kind == "sensor-range":
+            try:
+                extra["value"] = float(params.get("value", SENSOR_DEFAULT_RANGE[typ]))
+            except ValueError:
+                raise _bad(spec, f"value {params['value']!r} is not a number") from None
+            if not math.isfinite(extra["value"]):
+                raise _bad(spec, "value must be finite")
+    elif kind == "amp-fault":
+        j = _joint(spec, arg)
+        target = f"ValveJ{j + 1}"
+        extra = {"joint": j, "code": params.get("code", "DEVICE_HARDWARE")}
+        codes = {str(v) for v in db.get_message_by_name(f"Emcy{target}").get_signal_by_name("ErrorCode").choices.values()}
+        if extra["code"] not in codes or extra["code"] == "ERROR_RESET":
+            raise _bad(spec, f"code {extra['code']!r} is not an EMCY error code of the DBC")
+    if kind == "estop":
+        reasons = {str(v) for v in db.get_message_by_name("EStop").get_signal_by_name("Reason").choices.values()}
+        extra = {"reason": params.get("reason", "OPERATOR")}
+        if extra["reason"] not in reasons or extra["reason"] == "NONE":
+            raise _bad(spec, f"reason {extra['reason']!r} is not in the DBC table EStopReason")
+    if kind == "bus-error":
+        try:
+            extra = {"rate": int(params.get("rate", "1"))}
+        except ValueError:
+            raise _bad(spec, f"rate {params['rate']!r} is not an integer") from None
+        if not 1 <= extra["rate"] <= 100:
+            raise _bad(spec, "rate must be 1..100 error frames per substep")
+        prob = _prob(spec, params["p"]) if "p" in params else 0.0
+    if kind in ("drop", "duplicate", "reorder", "crc") and prob is None:
+        raise _bad(spec, "missing probability")
+    return Fault(kind, text, onset, duration, prob, target, ids, delay, extra)
+
+
+def parse_faults(specs: Iterable[str] | None, db=None) -> list[Fault]:
+    return [parse_fault(s, db) for s in (specs or ())]
+
+
+# ----------------------------------------------------------------------------- injector
+
+class _E2E:
+    """CRC byte and alive-counter position of each E2E message (from the DBC)."""
+
+    def __init__(self, db):
+        self.crc_byte: dict[int, int] = {}
+        self.counter: dict[int, tuple[int, int]] = {}
+        for m in db.messages:
+            sigs = {s.name: s for s in m.signals}
+            if "CRC" in sigs and "AliveCounter" in sigs:
+                self.crc_byte[m.frame_id] = sigs["CRC"].start // 8
+                c = sigs["AliveCounter"]
+                self.counter[m.frame_id] = (c.start, c.length)
+
+    def get_counter(self, fid: int, data: bytes) -> int:
+        start, n = self.counter[fid]
+        word = int.from_bytes(data, "little")
+        return (word >> start) & ((1 << n) - 1)
+
+    def set_counter(self, fid: int, data: bytes, value: int) -> bytes:
+        from hdfra_rt.can.codec import crc8
+
+        start, n = self.counter[fid]
+        mask = ((1 << n) - 1) << start
+        word = int.from_bytes(data, "little")
+        word = (word & ~mask) | ((value << start) & mask)
+        b = bytearray(word.to_bytes(len(data), "little"))
+        i = self.crc_byte[fid]
+        b[i] = crc8(bytes(b), fid, i)
+        return bytes(b)
+
+
+class _State:
+    def __init__(self, fault: Fault, rng: random.Random):
+        self.f = fault
+        self.rng = rng
+        self.onset: float | None = None       # first time the fault had an effect
+        self.affected = 0
+        self.done = False
+        self.queue: list[tuple[int, tuple]] = []     # delay: (release n, frame)
+        self.held: dict[int, tuple] = {}             # reorder: id -> frame
+        self.last_counter: dict[int, int] = {}       # stuck-counter
+        self.stuck: dict[int, int] = {}
+        self.installed = False
+        self.n0 = 0
+        self.undo: list[Callable[[], None]] = []
+
+    def hit(self, t: float, n: int = 1) -> None:
+        if self.onset is None:
+            self.onset = t
+        self.affected += n
+
+
+class FaultInjector:
+    """Applies a list of faults to the plant simulator's device frames and devices.
+
+    ``FaultInjector(faults, seed=0, *, db=None, substep_s=0.001, major_substeps=10,
+    on_kill_controller=None, on_kill_plant=None)``: ``faults`` are ``Fault`` objects or
+    spec strings. ``on_kill_controller()`` is called once at the onset of
+    ``kill-controller`` (the harness kills the process); ``on_kill_plant()`` once at the
+    onset of ``kill-plant`` (e.g. ``os.kill(os.getpid(), SIGKILL)`` in a plant process
+    on vcan); without it the plant goes silent (every frame dropped from then on).
+    """
+
+    def __init__(self, faults, seed: int = 0, *, db=None, substep_s: float = 0.001, major_substeps: int = 10,
+                 on_kill_controller: Callable[[], None] | None = None,
+                 on_kill_plant: Callable[[], None] | None = None):
+        from hdfra_rt.can.codec import Codec
+
+        self.db = _db(db)
+        self.faults = [f if isinstance(f, Fault) else parse_fault(f, self.db) for f in (faults or ())]
+        self.seed = int(seed)
+        self.substep_s = float(substep_s)
+        self.major_substeps = int(major_substeps)
+        self.states = [_State(f, random.Random((self.seed << 20) + 7919 * i + 1)) for i, f in enumerate(self.faults)]
+        self.e2e = _E2E(self.db)
+        self.sender = {m.frame_id: (m.senders[0] if m.senders else None) for m in self.db.messages}
+        self.codec = Codec(self.db)              # frames the injector itself puts on the bus
+        self.on_kill_controller = on_kill_controller
+        self.on_kill_plant = on_kill_plant
+        self.plant_killed = False
+        self.controller_killed = False
+        self.t = 0.0
+        self.n = -1
+        self._extra: list = []                   # device-hook frames for the next on_sync
+
+    # ------------------------------------------------------------------ device level
+    def before_sync(self, n: int, t: float, devices=None) -> None:
+        """Device-level hooks for SYNC ``n`` at node time ``t`` (call before
+        ``devices.sync``). Frames the hooks cause are added by the next ``on_sync``."""
+        self.n, self.t = n, t
+        for st in self.states:
+            f = st.f
+            if f.kind in DEVICE_KINDS:
+                if devices is None:
+                    continue
+                if f.active(t) and not st.installed:
+                    self._install(st, t, devices)
+                elif st.installed and not f.active(t) and not st.done:
+                    for u in reversed(st.undo):
+                        u()
+                    st.undo.clear()
+                    st.done = True
+                    if f.kind == "estop":
+                        self._extra += devices.estop(False, t)
+                        self._extra.append((self.codec.frame_id("EStop"), self.codec.encode("EStop", (0, 0))))
+                if f.kind == "estop" and st.installed and not st.done and \
+                        (n - st.n0) % self.major_substeps == 0:
+                    r = self._estop_reason(f)
+                    self._extra.append((self.codec.frame_id("EStop"), self.codec.encode("EStop", (1, r))))
+                    st.hit(t, 0)
+            elif f.kind == "kill-controller" and f.active(t) and not st.installed:
+                st.installed = True
+                st.hit(t)
+                self.controller_killed = True
+                if self.on_kill_controller is not None:
+                    self.on_kill_controller()
+            elif f.kind == "kill-plant" and f.active(t) and not st.installed:
+                st.installed = True
+                st.hit(t)
+                self.plant_killed = True
+                if self.on_kill_plant is not None:
+                    self.on_kill_plant()
+
+    def _estop_reason(self, f: Fault) -> int:
+        table = {str(v): int(k) for k, v in self.db.get_message_by_name("EStop").get_signal_by_name("Reason").choices.items()}
+        return table[f.params["reason"]]
+
+    def _install(self, st: _State, t: float, devices) -> None:
+        f = st.f
+        st.installed = True
+        st.n0 = self.n
+        st.hit(t)
+        if f.kind == "amp-fault":
+            v = devices.valves[f.params["joint"]]
+            v.amp.device_fault(f.params["code"], t)
+            v.emit(v.amp.emcy_out)
+            return
+        if f.kind == "estop":
+            st.undo.append(lambda: None)
+            self._extra += devices.estop(True, t, self._estop_reason(f))
+            return
+        typ, j = f.params["sensor"], f.params["joint"]
+        node = devices.encoders[j] if typ == "encoder" else devices.pressures[j] if typ == "pressure" else devices.strain
+        orig = node.sample
+        if f.kind == "sensor-stuck":
+            frozen: list = []
+
+            def sample(*args, _orig=orig, _frozen=frozen):
+                if not _frozen:
+                    _frozen.append(_orig(*args))
+                return _frozen[0]
+        elif f.kind == "sensor-nan":
+            dev = node.enc if typ == "encoder" else node.dev
+            setter = dev.set_alarm if typ == "encoder" else dev.set_fault
+            setter(True)
+            st.undo.append(lambda: setter(False))
+            if typ == "encoder":
+                lo = (node.q_pos.phys_lo,)
+            elif typ == "pressure":
+                lo = (node.q_a.phys_lo, node.q_b.phys_lo)
+            else:
+                lo = (node.q1.phys_lo, node.q2.phys_lo)
+
+            def sample(*args, _orig=orig, _lo=lo):
+                r = _orig(*args)
+                return (r[0], *_lo)
+        else:   # sensor-range
+            value = f.params["value"]
+            if typ == "strain":
+                dev = node.dev
+                orig_true = dev.true_strain
+                dev.true_strain = lambda p1, p2, _o=orig_true, _v=value: (_v, _o(p1, p2)[1])
+                st.undo.append(lambda: delattr(dev, "true_strain"))
+                return
+            if typ == "encoder":
+                def sample(angle, t_, _orig=orig, _v=value):
+                    return _orig(_v, t_)
+            else:
+                def sample(pa, pb, t_, _orig=orig, _v=value):
+                    return _orig(_v, pb, t_)
+        node.sample = sample
+        st.undo.append(lambda: delattr(node, "sample"))
+
+    # ------------------------------------------------------------------ frame level
+    def on_sync(self, n: int, t: float, frames: list, devices=None) -> list:
+        """The frames of SYNC ``n`` (node time ``t``) after the frame-level faults;
+        device-hook frames (EMCY of an injected E-stop, the EStop frames) first."""
+        self.n, self.t = n, t
+        out = self._extra + list(frames)
+        self._extra = []
+        for st in self.states:
+            out = self._apply(st, n, t, out)
+        return out
+
+    def filter_async(self, t: float, frames: list) -> list:
+        """Frames sent outside a SYNC (responses to NMT, EMCY on reception): the faults
+        that do not need the SYNC clock (drop, silence, corruption)."""
+        out = list(frames)
+        for st in self.states:
+            if st.f.kind in ("drop", "duplicate", "crc", "stuck-counter", "timeout", "node-silence",
+                             "kill-plant"):
+                out = self._apply(st, self.n, t, out)
+        return out
+
+    def _targets(self, f: Fault, fid: int) -> bool:
+        return not f.frame_ids or fid in f.frame_ids
+
+    def _apply(self, st: _State, n: int, t: float, frames: list) -> list:
+        f = st.f
+        k = f.kind
+        if k == "delay":
+            return self._delay(st, n, t, frames)
+        if k == "reorder":
+            return self._reorder(st, t, frames)
+        if k == "stuck-counter":
+            return self._stuck_counter(st, t, frames)
+        if k == "kill-plant":
+            if self.plant_killed or f.active(t):
+                if frames:
+                    st.hit(t, len(frames))
+                return []
+            return frames
+        if not f.active(t):
+            return frames
+        rng = st.rng
+        out = []
+        if k in ("drop", "timeout", "node-silence"):
+            p = 1.0 if k != "drop" else f.probability
+            for fr in frames:
+                if not isinstance(fr, ErrorFrame) and self._targets(f, fr[0]) and (p >= 1.0 or rng.random() < p):
+                    st.hit(t)
+                    continue
+                out.append(fr)
+            return out
+        if k == "duplicate":
+            for fr in frames:
+                out.append(fr)
+                if not isinstance(fr, ErrorFrame) and self._targets(f, fr[0]) and rng.random() < f.probability:
+                    out.append(fr)
+                    st.hit(t)
+            return out
+        if k == "crc":
+            for fr in frames:
+                fid, data = fr
+                if not isinstance(fr, ErrorFrame) and fid in self.e2e.crc_byte and self._targets(f, fid) \
+                        and rng.random() < f.probability:
+                    b = bytearray(data)
+                    b[self.e2e.crc_byte[fid]] ^= 0x5A
+                    fr = (fid, bytes(b))
+                    st.hit(t)
+                out.append(fr)
+            return out
+        if k == "bus-error":
+            p = f.probability or 0.0
+            for fr in frames:
+                if p > 0 and not isinstance(fr, ErrorFrame) and rng.random() < p:
+                    continue
+                out.append(fr)
+            out.extend(ErrorFrame() for _ in range(f.params["rate"]))
+            st.hit(t, f.params["rate"])
+            return out
+        return frames
+
+    def _delay(self, st: _State, n: int, t: float, frames: list) -> list:
+        f = st.f
+        d = max(1, int(round(f.delay_s / self.substep_s)))
+        out = []
+        if f.active(t):
+            keep = []
+            for fr in frames:
+                if not isinstance(fr, ErrorFrame) and self._targets(f, fr[0]):
+                    st.queue.append((n + d, fr))
+                    st.hit(t)
+                else:
+                    keep.append(fr)
+            frames = keep
+        due = [fr for rel, fr in st.queue if rel <= n]
+        if due:
+            st.queue = [(rel, fr) for rel, fr in st.queue if rel > n]
+        return due + frames + out
+
+    def _reorder(self, st: _State, t: float, frames: list) -> list:
+        f = st.f
+        out = []
+        active = f.active(t)
+        for fr in frames:
+            if isinstance(fr, ErrorFrame):
+                out.append(fr)
+                continue
+            fid = fr[0]
+            held = st.held.pop(fid, None)
+            if held is not None:
+                out.append(fr)           # the newer frame overtakes the held one
+                out.append(held)
+                continue
+            if active and self._targets(f, fid) and st.rng.random() < f.probability:
+                st.held[fid] = fr
+                st.hit(t)
+                continue
+            out.append(fr)
+        if not active and st.held:
+            out.extend(st.held.values())
+            st.held.clear()
+        return out
+
+    def _stuck_counter(self, st: _State, t: float, frames: list) -> list:
+        f = st.f
+        out = []
+        for fr in frames:
+            if isinstance(fr, ErrorFrame) or fr[0] not in f.frame_ids:
+                out.append(fr)
+                continue
+            fid, data = fr
+            if f.active(t):
+                value = st.stuck.setdefault(fid, st.last_counter.get(fid, self.e2e.get_counter(fid, data)))
+                data = self.e2e.set_counter(fid, data, value)
+                st.hit(t)
+            else:
+                st.last_counter[fid] = self.e2e.get_counter(fid, data)
+            out.append((fid, data))
+        return out
+
+    # ------------------------------------------------------------------ results
+    def records(self) -> list[dict]:
+        """One dict per fault: kind, spec, target, scheduled_s (the spec's onset),
+        onset_s (first time it changed a frame or a device; None if never), end_s
+        (None: open), affected (frames or actions)."""
+        out = []
+        for st in self.states:
+            f = st.f
+            out.append({"kind": f.kind, "spec": f.spec, "target": f.target, "scheduled_s": f.onset_s,
+                        "onset_s": st.onset, "end_s": None if f.duration_s is None else f.end_s,
+                        "affected": st.affected})
+        return out
+
+
+def send_frames(bus, frames) -> int:
+    """Send a frame list on an ``hdfra_rt.can.bus.CanBus``: (id, bytes) as data frames,
+    ``ErrorFrame`` items as error frames (python-can ``is_error_frame``; the virtual bus
+    delivers them, a SocketCAN socket cannot transmit them). Returns frames sent."""
+    import can
+
+    sent = 0
+    for fr in frames:
+        if isinstance(fr, ErrorFrame):
+            ok = bus.send(can.Message(arbitration_id=fr.frame_id, data=fr.data, is_error_frame=True,
+                                      is_extended_id=False))
+        else:
+            ok = bus.send_frame(fr[0], fr[1])
+        sent += 1 if ok else 0
+    return sent
+
+
+class FaultyBus:
+    """A ``CanBus`` wrapper for the plant side: ``send_frame``/``send`` go through
+    ``injector.filter_async``; ``sync(n, t, frames, devices)`` applies ``on_sync`` and
+    sends. Everything else (``bus``, ``stats``, ``drain``, ``capture``, ``shutdown``) is
+    the wrapped bus's."""
+
+    def __init__(self, bus, injector: FaultInjector):
+        self._bus = bus
+        self.injector = injector
+
+    def send_frame(self, frame_id: int, data: bytes) -> bool:
+        frames = self.injector.filter_async(self.injector.t, [(frame_id, data)])
+        return send_frames(self._bus, frames) == len(frames) and bool(frames)
+
+    def send(self, msg) -> bool:
+        if msg.is_error_frame:
+            return self._bus.send(msg)
+        return self.send_frame(msg.arbitration_id, bytes(msg.data))
+
+    def sync(self, n: int, t: float, frames: list, devices=None) -> int:
+        return send_frames(self._bus, self.injector.on_sync(n, t, frames, devices))
+
+    def __getattr__(self, name):
+        return getattr(self._bus, name)
