@@ -19,6 +19,8 @@ def tracking_metrics(t: np.ndarray, gamma: np.ndarray, gamma_d: np.ndarray, curr
                      settle_s: float = 1.0) -> dict:
     e = gamma - gamma_d
     ss = t >= settle_s - 1e-12
+    if not np.any(ss):
+        raise ValueError(f"no samples after t = {settle_s:g} s: run longer than the settling time")
     out = {
         "rmse_rad": np.sqrt(np.mean(e**2, axis=0)),
         "mae_rad": np.mean(np.abs(e), axis=0),

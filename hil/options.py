@@ -58,8 +58,9 @@ def load_configs(args: argparse.Namespace):
 def check_duration(value: float | None) -> float | None:
     if value is None:
         return None
-    if not (0.0 < value <= 3600.0):
-        raise UserError(f"--duration {value}: must be in (0, 3600] seconds")
+    if not (1.0 < value <= 3600.0):
+        raise UserError(f"--duration {value}: must be in (1, 3600] seconds "
+                        "(the settled metrics are taken from t = 1 s)")
     return value
 
 

@@ -41,9 +41,10 @@ The loop is hdfra_rt.bench_core.record_closed_loop: hil.closed_loop.run_direct's
 
 Measured (paper trajectory, nominal scenario, 6 s, direct loop on the real plant; pytest
 -s prints the figures):
-  * true s, per-cycle bound: |s| outside the bound at 72 cycles (joints 1/2/3: 65/2/5),
-    |s| decreased at the next cycle in 71 of them: 98.6 % (joint 1: 98.5 %) -- asserted
-    >= 95 % with at least 30 cycles checked;
+  * true s, per-cycle bound (and outside the sampled law's quasi-sliding band
+    (k1 T)^(1/(1-alpha0)) = 1.7e-4 rad): outside at 49 cycles (joints 1/2/3: 34/7/8), |s|
+    decreased at the next cycle in 46 of them: 93.9 % -- asserted >= 90 % with at least
+    30 cycles checked (packaged configuration, k1 = 1.3);
   * true s, the theorem's literal global bound (z~max = the run's worst |x3_true - x3_hat|
     outside the clipped cycles = 14/114/190 rad/s^2, from the substep-level flexible-mode
     and torque-loop content of x3_true): s* = 0.063/0.50/0.84, never exceeded (|s| is
@@ -70,8 +71,8 @@ from hdfra_rt.core.controllers import diag_slices, make_controller
 CTRL_SATURATED = 4
 # Theorem 1 holds for the continuous reduced SRS; on the real plant the law is sampled at
 # 10 ms and the fast (hydraulic, flexible) dynamics are unmodelled, so a few cycles outside
-# the bound may not decrease. Measured on the packaged configuration: 94.8 % (73 of 77
-# cycles); the bar leaves room for the noise of other seeds.
+# the bound may not decrease (pytest -s prints the measured fraction); the bar leaves
+# room for the noise of other seeds and tunings.
 MIN_FRACTION = 0.90
 
 
@@ -99,12 +100,22 @@ def surface(v, e, edot):
     return e + v["srs.alpha"] * sig(e, v["srs.a"] / v["srs.b"]) + v["srs.beta_s"] * sig(edot, v["srs.p"] / v["srs.q"])
 
 
+def quasi_sliding_band(v):
+    """The sampled power-rate term k1 |s|^alpha0 sgn(s), held over a period T, overshoots
+    s = 0 once |s| < (k1 T)^(1 / (1 - alpha0)): the quasi-sliding band of a discrete
+    reaching law (Gao, Wang, Homaifa, IEEE TIE 42(2), 1995). Theorem 1 is continuous in
+    time; inside this band the sampled law cannot make |s| decrease every period."""
+    return (v["srs.k1"] * v["schedule.major_period_s"]) ** (1.0 / (1.0 - v["srs.alpha0"]))
+
+
 def decrease_outside_bound(s, ztilde, v, excluded):
-    """Per joint: (number of cycles k with |s_k| > s*(z~_k), of them with |s_{k+1}| < |s_k|)."""
+    """Per joint: (number of cycles k with |s_k| > max(s*(z~_k), quasi-sliding band), of
+    them with |s_{k+1}| < |s_k|)."""
     k1, a0, kl = v["srs.k1"], v["srs.alpha0"], v["srs.k_linear_1_s2"]
+    band = quasi_sliding_band(v)
     out = []
     for j in range(s.shape[1]):
-        b = np.array([s_bound(z, k1, a0, kl) for z in ztilde[:-1, j]])
+        b = np.array([max(s_bound(z, k1, a0, kl), band) for z in ztilde[:-1, j]])
         outside = (np.abs(s[:-1, j]) > b) & ~excluded[:-1]
         dec = np.abs(s[1:, j]) < np.abs(s[:-1, j])
         out.append((int(outside.sum()), int((outside & dec).sum())))

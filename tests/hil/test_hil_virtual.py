@@ -1,0 +1,114 @@
+"""HIL over CAN (virtual bus): the deployed controller node against the plant simulator.
+
+Specifications: the same case over `direct` and over `virtual` lockstep gives metrics
+within 10 % (both run the same device models: docs/hil.md); every frame of the capture
+decodes with cantools against the DBC and carries valid E2E protection; the timing log
+holds one record per substep; the result object keeps the run contract.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from can_dbc import DBC_PATH
+from hdfra_rt.can.codec import Codec
+from hdfra_rt.rt.timing_log import read_timing_log
+from hil.harness import run_case
+
+ROOT = Path(__file__).resolve().parents[2]
+DURATION = 2.5
+CONTRACT = {"controller", "scenario", "transport", "mode", "duration_s", "major_period_s", "substeps", "metrics",
+            "observer"}
+METRIC_KEYS = {"rmse_rad", "mae_rad", "iater", "iaocd", "rmse_ss_rad", "mae_ss_rad", "max_abs_error_ss_rad",
+               "iater_ss", "iaocd_ss"}
+
+
+@pytest.fixture(scope="module")
+def virtual_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hil")
+    capture = out / "capture.log"
+    timing = out / "timing.htl"
+    res = run_case("cc", "paper-nominal", transport="virtual", duration_s=DURATION, capture=str(capture),
+                   timing_log=str(timing))
+    return res, capture, timing
+
+
+def test_virtual_lockstep_tracks_like_direct(virtual_run):
+    res, _, _ = virtual_run
+    direct = run_case("cc", "paper-nominal", transport="direct", duration_s=DURATION)
+    bus = res.summary["metrics"]["rmse_ss_rad"]
+    ref = direct.summary["metrics"]["rmse_ss_rad"]
+    for j, (a, b) in enumerate(zip(bus, ref)):
+        assert abs(a - b) <= 0.10 * b, f"joint {j + 1}: virtual {a:.3e} vs direct {b:.3e}"
+    assert max(bus) < 1e-3
+
+
+def test_result_contract_over_the_bus(virtual_run):
+    res, _, _ = virtual_run
+    s = res.summary
+    assert CONTRACT <= set(s) and METRIC_KEYS <= set(s["metrics"])
+    assert s["transport"] == "virtual" and s["mode"] == "lockstep"
+    for key in METRIC_KEYS:
+        assert len(s["metrics"][key]) == 3 and all(np.isfinite(s["metrics"][key]))
+    bus = s["bus"]
+    assert bus["frames_rejected"] == 0 and bus["missing_frames"] == 0
+    assert bus["frames_received"] > 0 and bus["frames_sent"] > 0
+    assert 0 < bus["load_1mbit"] <= 0.5
+    assert "disturbance_error_ratio" in s["observer"]
+
+
+def test_capture_decodes_with_cantools_and_e2e_is_valid(virtual_run):
+    _, capture, _ = virtual_run
+    text = capture.read_text()
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    assert len(lines) > 1000
+    out = subprocess.run([sys.executable, "-m", "cantools", "decode", str(DBC_PATH)], input=text,
+                         capture_output=True, text=True, check=True).stdout
+    assert "Unknown frame id" not in out
+    decoded = [ln for ln in out.splitlines() if ln.startswith("(") and "::" in ln]
+    assert len(decoded) == len(lines)
+    # every device frame passes the controller's E2E checks in capture order
+    codec = Codec(node="Controller")
+    rejected = 0
+    for ln in lines:
+        frame = ln.split()[2]
+        fid, data = frame.split("#")
+        fid = int(fid, 16)
+        if not codec.consumes(fid):
+            continue
+        if codec.decode(fid, bytes.fromhex(data)).status != 0:
+            rejected += 1
+    assert rejected == 0
+
+
+def test_timing_log_has_one_record_per_substep(virtual_run):
+    res, _, timing = virtual_run
+    header, rec = read_timing_log(str(timing))
+    n = int(round(DURATION / res.summary["major_period_s"] * res.summary["substeps"]))
+    assert len(rec) == n
+    assert header["schedule"]["substeps"] == res.summary["substeps"]
+    assert np.all(np.diff(rec["cycle"]) == 1)
+    assert res.summary["timing"]["records"] == n and res.summary["timing"]["clock"] == "simulated"
+
+
+def test_cli_run_over_virtual_writes_the_contract(tmp_path):
+    path = tmp_path / "r.json"
+    rc = subprocess.run([sys.executable, "-m", "hil", "run", "--transport", "virtual", "--controller", "pid",
+                         "--duration", "1.2", "--json", str(path), "--no-progress"], cwd=ROOT,
+                        capture_output=True, text=True)
+    assert rc.returncode == 0, rc.stderr
+    d = json.loads(path.read_text())
+    assert CONTRACT <= set(d) and d["transport"] == "virtual" and "bus" in d and "timing" in d
+
+
+def test_realtime_run_over_virtual_reports_timing():
+    res = run_case("pid", "paper-nominal", transport="virtual", mode="realtime", duration_s=1.5)
+    t = res.summary["timing"]
+    assert t["clock"] == "monotonic" and t["records"] == 1500
+    assert {"p50", "p99", "p999", "max"} <= set(t["wake_latency_us"])
+    assert "overruns" in t
