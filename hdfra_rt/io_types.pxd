@@ -16,6 +16,20 @@ cdef enum FreshBit:
     FRESH_STRAINS = 4
     FRESH_VALVE_STATUS = 8
 
+# per-frame bits: the frame of one joint's device arrived in this substep (the codec sets
+# them; a group bit above is set once all frames of its group have arrived)
+cdef enum FreshFrameBit:
+    FRESH_ENC_J1 = 0x100
+    FRESH_ENC_J2 = 0x200
+    FRESH_ENC_J3 = 0x400
+    FRESH_PRES_J1 = 0x800
+    FRESH_PRES_J2 = 0x1000
+    FRESH_PRES_J3 = 0x2000
+    FRESH_STRAIN_L3 = 0x4000
+    FRESH_VALVE_J1 = 0x8000
+    FRESH_VALVE_J2 = 0x10000
+    FRESH_VALVE_J3 = 0x20000
+
 cdef struct Measurement:
     double t_s                              # time of the SYNC the samples belong to
     double joint_pos_rad[3]

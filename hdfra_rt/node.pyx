@@ -23,6 +23,7 @@ from libc.math cimport isfinite
 from hdfra_rt.io_types cimport Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
 from hdfra_rt.can.codec cimport ControllerCodec, RX_OK, CODEC_MAX_DLC
 from hdfra_rt.core.controllers cimport Controller
+from hdfra_rt.safety.supervisor cimport Supervisor, SAFETY_TRIPPED
 
 from .errors import DeviceError
 
@@ -60,7 +61,10 @@ cdef class ControllerNode:
     cdef object ids
     cdef object on_substep        # optional callback(node) after each substep (logging)
     cdef object diag_buf
-    cdef object safety            # optional supervisor (hdfra_rt.safety), may be None
+    cdef Supervisor safety        # optional supervisor (hdfra_rt.safety), may be None
+    cdef public double arm_delay_s  # arm the supervisor this long after activation
+    cdef readonly double t_trip     # time the supervisor tripped (-1: never)
+    cdef readonly bint dead         # emulated SIGKILL: nothing is sent any more
     cdef readonly dict cw         # control-word, NMT command and NMT state codes, from the DBC
     cdef readonly dict nmt_cmd
     cdef readonly dict nmt_state
@@ -68,6 +72,8 @@ cdef class ControllerNode:
     cdef public double lockstep_timeout_s
     cdef public double answer_timeout_s
     cdef readonly long late_frames
+    cdef public double burst_gap_s     # lockstep: quiet time that ends a SYNC's answer burst
+    cdef long quiet_substeps
     cdef object clock
 
     def __init__(self, bus, controller, schedule, codec=None, on_substep=None):
@@ -97,13 +103,40 @@ cdef class ControllerNode:
         self.have_all = 0
         self.on_substep = on_substep
         self.safety = None
+        self.arm_delay_s = 0.05
+        self.t_trip = -1.0
+        self.dead = False
         self.lockstep = False
         self.lockstep_timeout_s = 2.0
         self.answer_timeout_s = 0.0008
+        self.burst_gap_s = 0.02
+        self.quiet_substeps = 0
         self.clock = None
+
+    def attach_supervisor(self, Supervisor sup):
+        """Run `sup` every substep after the controller (the fixed output chain)."""
+        self.safety = sup
+
+    @property
+    def supervisor(self):
+        return self.safety
+
+    def kill(self):
+        """Emulate SIGKILL of the controller process (in-process HIL): from now on it
+        sends nothing, not even the safe state; the amplifiers' watchdogs must act."""
+        self.dead = True
+
+    def send_named(self, name, values):
+        """Encode and send a DBC message by name (E2E applied by the codec)."""
+        data = self.codec.encode(name, values)
+        msg = can.Message(arbitration_id=self.codec.frame_id(name), data=data, is_extended_id=False)
+        if not self.dead and self.bus.send(msg) is not False:
+            self.frames_sent += 1
 
     # ------------------------------------------------------------------ frames out
     cdef bint _send(self, uint32_t frame_id, const uint8_t* data, int n):
+        if self.dead:
+            return False
         msg = can.Message(arbitration_id=frame_id, data=bytes(<uint8_t[:n]>data) if n else b"",
                           is_extended_id=False)
         ok = self.bus.send(msg)
@@ -149,8 +182,19 @@ cdef class ControllerNode:
     # ------------------------------------------------------------------ frames in
     cdef int _take(self, object msg):
         cdef int status
+        cdef Py_ssize_t n
+        cdef const uint8_t[::1] view
         if msg.arbitration_id == self.ids["Sync"] or msg.arbitration_id == self.ids["ValveSetpoints"]:
             return RX_OK                  # our own frames echoed by some interfaces
+        if msg.arbitration_id == self.ids["EStop"]:
+            # an external E-stop (another sender on the safety id): the supervisor's input
+            if self.safety is not None and len(msg.data) > 0:
+                raw = bytes(msg.data)
+                view = raw
+                self.safety.on_frame(<uint32_t>msg.arbitration_id, &view[0], <int>len(raw),
+                                     self.k * self.substep_s)
+            self.frames_received += 1
+            return RX_OK
         status = self.codec.decode_message_into(&self.meas, msg)
         self.frames_received += 1
         if status != RX_OK:
@@ -161,12 +205,18 @@ cdef class ControllerNode:
         for msg in self.bus.drain(max_frames):
             self._take(msg)
 
-    def wait_for(self, frozenset ids, double timeout_s, bint count_missing=True):
-        """Receive until every id in `ids` has been accepted, or the timeout."""
+    def wait_for(self, frozenset ids, double timeout_s, bint count_missing=True, double gap_s=-1.0):
+        """Receive until every id in `ids` has been accepted, or the timeout.
+
+        gap_s >= 0: once a frame has arrived, wait at most gap_s for the next one (the
+        devices answer a SYNC in one burst; a frame missing from a burst is late or lost,
+        and waiting the whole timeout for it would stall a lockstep run)."""
         cdef set pending = set(ids)
-        deadline = time.perf_counter() + timeout_s
+        now = time.perf_counter()
+        deadline = now + timeout_s
         while pending:
-            left = deadline - time.perf_counter()
+            now = time.perf_counter()
+            left = deadline - now
             if left <= 0:
                 if count_missing:
                     self.missing_frames += len(pending)
@@ -178,6 +228,8 @@ cdef class ControllerNode:
                 continue
             if self._take(msg) == RX_OK:
                 pending.discard(msg.arbitration_id)
+            if gap_s >= 0.0:
+                deadline = min(deadline, time.perf_counter() + gap_s)
         return True
 
     # ------------------------------------------------------------------ boot
@@ -223,9 +275,11 @@ cdef class ControllerNode:
                 self.cmd.valve_current_a[j] = 0.0
         self.last_status = status
         self.status_any |= status
+        if self.safety is not None:
+            self._safety_step(status)
         self._send_setpoints()
         # 10 Hz: control words (level-triggered enable) and the controller heartbeat
-        if self.k == 0 or self.k % (10 * self.substeps) == 5:
+        if self.t_trip < 0 and (self.k == 0 or self.k % (10 * self.substeps) == 5):
             self.send_control_words(self.cw["DEVICE_MODE_ACTIVE"])
         if self.k % (10 * self.substeps) == 7:
             self.send_heartbeat()
@@ -234,6 +288,33 @@ cdef class ControllerNode:
             self.on_substep(self)
         self.k += 1
         return status
+
+    cdef void _safety_step(self, int status):
+        cdef Supervisor sup = self.safety
+        cdef double t = self.k * self.substep_s
+        cdef int state
+        sup.set_bus_counters(self.bus.stats)
+        if sup.s.state == 0 and self.k_active >= 0 \
+                and t - self.k_active * self.substep_s >= self.arm_delay_s:
+            sup.arm(t)
+        sup.inp.t_s = t
+        sup.inp.substep = self.k % 240
+        sup.inp.fresh_mask = self.meas.fresh_mask
+        sup.inp.ctrl_status = status
+        with nogil:
+            state = sup.check(&self.meas, &self.cmd)
+        if state == SAFETY_TRIPPED:
+            sup.safe_command(&self.cmd)
+            if self.t_trip < 0:
+                self.t_trip = t
+                for name, values in sup.safe_frames():
+                    if name != "ValveSetpoints":      # zero setpoints follow in this substep
+                        self.send_named(name, values)
+            elif self.k % self.substeps == 0:
+                # while tripped: the E-stop and DISABLED again every major cycle
+                for name, values in sup.safe_frames():
+                    if name in ("EStop", "ValveControlWords"):
+                        self.send_named(name, values)
 
     def _meas_dict(self):
         return {"joint_pos_rad": [self.meas.joint_pos_rad[j] for j in range(3)],
@@ -245,8 +326,21 @@ cdef class ControllerNode:
     def lockstep_substep(self, double timeout_s=2.0):
         """SYNC, wait for this SYNC's answers, step, send the setpoints."""
         self._send_sync()
-        self.wait_for(self.expected[self.k % self.hyper], timeout_s)
+        self._lockstep_wait(timeout_s)
         return self._after_io()
+
+    cdef void _lockstep_wait(self, double timeout_s):
+        cdef long missing0 = self.missing_frames
+        cdef double first = timeout_s
+        # a dead or silent bus (a fault) is found once; after that, and in the safe
+        # state, do not stall the run on frames that will not come
+        if self.t_trip >= 0 or self.quiet_substeps > 0:
+            first = min(timeout_s, 0.005 + 0.05 * (self.quiet_substeps < 3))
+        self.wait_for(self.expected[self.k % self.hyper], first, True, self.burst_gap_s)
+        if self.missing_frames > missing0:
+            self.quiet_substeps += 1
+        else:
+            self.quiet_substeps = 0
 
     def attach(self, clock, schedule):
         self.clock = clock
@@ -266,7 +360,7 @@ cdef class ControllerNode:
         w0 = time.monotonic_ns()
         self._send_sync()
         if self.lockstep:
-            self.wait_for(self.expected[self.k % self.hyper], self.lockstep_timeout_s)
+            self._lockstep_wait(self.lockstep_timeout_s)
         else:
             # the devices answer a SYNC within a few hundred microseconds: wait for this
             # SYNC's process data up to answer_timeout_s, then go on with what arrived
@@ -287,6 +381,8 @@ cdef class ControllerNode:
     def safe_stop(self):
         """Zero setpoints, valves DISABLED (fail-safe spool), NMT STOP all."""
         cdef int j
+        if self.dead:
+            return
         for j in range(3):
             self.cmd.valve_current_a[j] = 0.0
         try:

@@ -72,7 +72,7 @@ def _plant_process(spec: str, scenario, mode: str, seed: int, duration: float, t
 def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str = "lockstep",
             plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, channel=None,
             capture=None, rt_priority=None, faults=None, progress=None, timing_log=None,
-            plant_overrides: list[str] | None = None) -> RunResult:
+            plant_overrides: list[str] | None = None, supervise: bool = True) -> RunResult:
     plant_params = plant_params or load_plant_params()
     ctrl_cfg = ctrl_cfg or load_controller_config()
     duration = float(duration_s if duration_s is not None else scenario.duration_s)
@@ -84,8 +84,6 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
         spec = f"socketcan:{channel or 'vcan0'}"
     else:
         raise UserError(f"--transport {transport}: expected virtual or socketcan here")
-    if faults:
-        raise UserError("--fault needs the safety supervisor build (not in this version)")
 
     table = reference_table(trajectory or scenario.trajectory, duration + 2 * h, h)
     ctrl = make_controller(controller, ctrl_cfg)
@@ -96,15 +94,24 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
 
     sim = proc = None
     truth_path = None
-    # the controller listens before the plant boots (the boot-up heartbeats are sent once)
-    bus = open_bus(spec, rx_ids=codec.rx_ids, capture=capture)
+    # the controller listens before the plant boots (the boot-up heartbeats are sent once);
+    # it also hears the E-stop id (an external E-stop button shares the safety id)
+    estop_id = codec.frame_id("EStop")
+    bus = open_bus(spec, rx_ids=tuple(codec.rx_ids) + (estop_id,), capture=capture)
+    node_box: list = []
+    injector = None
+    if faults:
+        from .faults import FaultInjector
+
+        injector = FaultInjector(faults, scenario.seed, substep_s=h, major_substeps=ctrl_cfg.substeps,
+                                 on_kill_controller=lambda: node_box and node_box[0].kill())
     # the plant: a thread here (virtual) or a process of its own (socketcan)
     if transport == "virtual":
         # lockstep: the plant stops after the last SYNC; realtime: it runs until stopped
         sim = PlantSimulator(spec, plant_params, scenario, mode, scenario.seed,
                              duration_s=duration + h if mode == "lockstep" else None,
                              major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps,
-                             record_frames=False)
+                             record_frames=False, injector=injector, sync_timeout_s=10.0)
         sim.start()
         sim.ready.wait(5.0)
     else:
@@ -115,6 +122,13 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
                               and "default_plant" not in plant_params.source else None,
                               plant_overrides or [], ctrl_cfg)
     node = ControllerNode(bus, ctrl, schedule, codec, on_substep=rec)
+    node_box.append(node)
+    from hdfra_rt.safety.supervisor import Supervisor
+
+    supervisor = Supervisor(codec=codec, major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps,
+                            current_limit_a=ctrl_cfg["limits.valve_current_max_a"])
+    if supervise:               # off only for analysis runs (tests of the law under faults)
+        node.attach_supervisor(supervisor)
     timing = None
     wall0 = time.perf_counter()
     try:
@@ -126,6 +140,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
             raise
         node.lockstep = mode == "lockstep"
         node.lockstep_timeout_s = 2.0 if transport == "virtual" else 30.0
+        node.burst_gap_s = 0.02 if transport == "virtual" else 2.0
         timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress)
     finally:
         node.safe_stop()
@@ -142,9 +157,44 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
             except subprocess.TimeoutExpired:
                 proc.terminate()
                 proc.wait(10.0)
+    if sim is not None and sim.error is not None:
+        raise RuntimeError(f"the plant simulator failed: {type(sim.error).__name__}: {sim.error}") from sim.error
     truth = sim.ground_truth() if sim is not None else _load_truth(truth_path, proc)
-    return _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mode, table, truth, rec,
-                               node, wall, bus_stats, schedule, timing)
+    res = _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mode, table, truth, rec,
+                              node, wall, bus_stats, schedule, timing)
+    res.summary["safety"] = supervisor.results()
+    res.summary["faults"] = _fault_results(injector, supervisor, timing, h, truth, sim)
+    return res
+
+
+def _fault_results(injector, supervisor, timing, h, truth, sim) -> list[dict]:
+    """One object per injected fault: when it began, when the supervisor saw it, when the
+    valves were commanded safe (the same substep: the safe command replaces the law's)."""
+    if injector is None:
+        return []
+    events = [e for e in supervisor.events() if e["kind"] in ("trip", "cause")]
+    complete = bool(timing and timing.get("complete"))
+    out = []
+    for r in injector.records():
+        onset = r.get("onset_s")
+        first = None
+        if onset is not None:
+            first = next((e for e in events if e["t_s"] >= onset - 1e-9), None)
+        item = {
+            "kind": r["kind"], "spec": r.get("spec"), "target": r.get("target"), "onset_s": onset,
+            "detected_s": first["t_s"] if first else None,
+            "safe_s": first["t_s"] if first and first["kind"] == "trip" else (
+                supervisor.first_cause()["t_s"] if first and supervisor.first_cause() else None),
+            "cause": (f"{first['cause']}" + (f" ({first['target']})" if first.get("target") else "")
+                      + (f": {first['text']}" if first.get("text") else "")) if first else None,
+            "logs_complete": complete,
+        }
+        out.append(item)
+    if sim is not None:
+        # the valves as the plant saw them: the amplifiers' own watchdog reaction
+        for item in out:
+            item["valve_states_at_end"] = list(sim.devices.valve_states)
+    return out
 
 
 def _load_truth(path, proc) -> dict:

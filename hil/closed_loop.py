@@ -127,6 +127,12 @@ class RunResult:
     d_acc: np.ndarray
 
 
+FRAME_BITS = {
+    **{f"EncoderJ{j + 1}": 0x100 << j for j in range(3)},
+    **{f"PressureJ{j + 1}": 0x800 << j for j in range(3)},
+    "StrainL3": 0x4000,
+    **{f"ValveStatusJ{j + 1}": 0x8000 << j for j in range(3)},
+}
 FRESH_GROUPS = (
     (FRESH_ENCODERS, ("EncoderJ1", "EncoderJ2", "EncoderJ3")),
     (FRESH_PRESSURES, ("PressureJ1", "PressureJ2", "PressureJ3")),
@@ -135,9 +141,11 @@ FRESH_GROUPS = (
 
 
 def fresh_mask_of(fresh_frames) -> int:
-    """Group freshness bits from the names of the TPDOs sent in a substep (the codec's
-    rule: a group is fresh when all its frames arrived)."""
+    """Freshness bits from the names of the TPDOs sent in a substep, as the codec sets
+    them: one bit per frame, and a group bit when all frames of its group arrived."""
     mask = 0
+    for name in fresh_frames:
+        mask |= FRAME_BITS.get(name, 0)
     for bit, names in FRESH_GROUPS:
         if all(n in fresh_frames for n in names):
             mask |= bit

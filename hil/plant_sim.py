@@ -144,7 +144,7 @@ class PlantSimulator:
                  major_period_s: float = 0.010, substeps: int = 10, duration_s: float | None = None,
                  device_configs: DeviceConfigs | None = None, sync_timeout_s: float = 2.0,
                  start_timeout_s: float | None = None, record_frames: bool = True, capture=None,
-                 truth_path: str | None = None, db=None):
+                 truth_path: str | None = None, db=None, injector=None):
         from hdfra_rt.can.bus import open_bus
         from hdfra_rt.errors import UserError
 
@@ -200,6 +200,7 @@ class PlantSimulator:
         self.end_reason = ""
         self.summary: dict = {}
         self._closed = False
+        self.injector = injector        # hil.faults.FaultInjector (None: no faults)
 
     # ------------------------------------------------------------------ threads
     def start(self) -> "PlantSimulator":
@@ -335,7 +336,10 @@ class PlantSimulator:
             t = time.monotonic() - self._t0
             self._advance_to(t)
             self._t_dev = t
-        self._send(self.devices.on_frame(fid, data, self._t_dev))
+        frames = self.devices.on_frame(fid, data, self._t_dev)
+        if self.injector is not None and frames:
+            frames = self.injector.filter_async(self._t_dev, frames)
+        self._send(frames)
         return False
 
     def _send(self, frames) -> None:
@@ -343,7 +347,15 @@ class PlantSimulator:
             return
         n = self.n_sync - 1
         log = self.frame_log
-        for fid, data in frames:
+        for fr in frames:
+            if type(fr).__name__ == "ErrorFrame":
+                import can
+
+                ok = self.bus.send(can.Message(arbitration_id=fr.frame_id, data=fr.data, is_error_frame=True,
+                                               is_extended_id=False))
+                self.frames_sent += 1 if ok else 0
+                continue
+            fid, data = fr
             if self.bus.send_frame(fid, data):
                 self.frames_sent += 1
             if log is not None:
@@ -367,9 +379,12 @@ class PlantSimulator:
         self._t_dev = t
         truth = self._truth.read(sim)
         devices = self.devices
+        inj = self.injector
+        if inj is not None:
+            inj.before_sync(n, t, devices)
         res = devices.sync(k, truth, t)
         self.n_sync = n + 1
-        self._send(res.frames)
+        self._send(inj.on_sync(n, t, res.frames, devices) if inj is not None else res.frames)
         d_acc, d_rate = self.scenario.disturbance(t, n)
         sim.set_disturbance(d_acc, d_rate)
         self._record(t, counter, truth, d_acc, d_rate)

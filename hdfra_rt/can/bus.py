@@ -199,6 +199,9 @@ class CanBus:
                 break
             if msg is None:
                 break
+            # recv only returns other sockets' frames; python-can's socketcan marks frames
+            # from the same host (vcan) as not received: the capture must say R
+            msg.is_rx = True
             if self.capture is not None:
                 self._capture(msg)
             if msg.is_error_frame:
@@ -234,6 +237,7 @@ class CanBus:
                 return None
             if msg is None:
                 return None
+            msg.is_rx = True
             if self.capture is not None:
                 self._capture(msg)
             if msg.is_error_frame:

@@ -28,20 +28,11 @@ cdef enum SigRole:
     ROLE_COUNTER = 1
     ROLE_CRC = 2
 
-# Per-frame freshness bits in Measurement.fresh_mask (above io_types' FreshBit group
-# bits 1, 2, 4, 8). A group bit (FRESH_ENCODERS ...) is set once every frame of the
-# group has been accepted since the loop cleared fresh_mask.
-cdef enum FreshFrameBit:
-    FRESH_ENC_J1 = 0x100
-    FRESH_ENC_J2 = 0x200
-    FRESH_ENC_J3 = 0x400
-    FRESH_PRES_J1 = 0x800
-    FRESH_PRES_J2 = 0x1000
-    FRESH_PRES_J3 = 0x2000
-    FRESH_STRAIN_L3 = 0x4000
-    FRESH_VALVE_J1 = 0x8000
-    FRESH_VALVE_J2 = 0x10000
-    FRESH_VALVE_J3 = 0x20000
+# Per-frame freshness bits (FRESH_ENC_J1 ...) live with the Measurement struct in
+# io_types.pxd: the controller reads them too.
+from hdfra_rt.io_types cimport (FRESH_ENC_J1, FRESH_ENC_J2, FRESH_ENC_J3, FRESH_PRES_J1, FRESH_PRES_J2,
+                                FRESH_PRES_J3, FRESH_STRAIN_L3, FRESH_VALVE_J1, FRESH_VALVE_J2,
+                                FRESH_VALVE_J3)
 
 cdef struct SigLayout:
     uint8_t shift           # bit shift in the 64-bit frame word (LE word or BE word)

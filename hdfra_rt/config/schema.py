@@ -132,6 +132,8 @@ def load_toml(path: str) -> dict[str, Any]:
         raise ConfigError(str(path), "(file)", "file not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "(syntax)", f"malformed TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(str(path), "(file)", "not UTF-8 text") from None
     except OSError as exc:
         raise ConfigError(str(path), "(file)", f"cannot read: {exc.strerror}") from None
     return flatten(tree)

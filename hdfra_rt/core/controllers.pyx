@@ -16,7 +16,8 @@ from libc.string cimport memset, memcpy
 import numpy as np
 cimport numpy as cnp
 
-from hdfra_rt.io_types cimport Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
+from hdfra_rt.io_types cimport (Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS,
+                                FRESH_ENC_J1, FRESH_PRES_J1, FRESH_STRAIN_L3)
 from hdfra_rt.core.nominal cimport (NominalModel, HydCoeffs, nominal_rigid, nominal_full_mass,
                                     hyd_coeffs, solve3, matvec3, fill_nominal)
 from hdfra_rt.core.blocks cimport (fhan, clamp, sat, fal, eso3_gains, TDParams, AFTSMParams,
@@ -322,7 +323,7 @@ cdef class CompositeController(Controller):
     cdef double lam2_j[3]
     cdef double t_press
     cdef double i_sum[3]
-    cdef int i_count
+    cdef int i_count[3]
     cdef bint have_press
     cdef bint use_smo_state
     cdef int law_kind              # 0: AFTSM-ADRC (CC), 1: NLSEF (conventional ADRC)
@@ -439,7 +440,8 @@ cdef class CompositeController(Controller):
         self.have_srs = False
         self.have_strain = False
         self.have_press = False
-        self.i_count = 0
+        for j in range(3):
+            self.i_count[j] = 0
         self.t_srs = self.k_sub * self.sch.substep_s
         self.t_enc = self.t_srs
         self.t_press = self.t_srs
@@ -451,7 +453,7 @@ cdef class CompositeController(Controller):
         self.diag.modal_hat[1] = M[2] * m.strain[0] + M[3] * m.strain[1]
 
     # ---------------------------------------------------------------- SRS (major cycle)
-    cdef void _beso_update(self, const double* y, bint fresh, double T) noexcept nogil:
+    cdef void _beso_update(self, const double* y, const int* fresh, double T) noexcept nogil:
         cdef int j
         cdef double acc, z1p, z2p, l1, l2, l3
         cdef double w[3]
@@ -460,10 +462,10 @@ cdef class CompositeController(Controller):
             acc = self.nu_applied[j] + self.x3_hat[j]
             z1p = self.eso.z1[j] + T * self.eso.z2[j] + 0.5 * T * T * acc
             z2p = self.eso.z2[j] + T * acc
-            if fresh:
+            if fresh[j]:
                 self.eso.xi[j] = z1p - y[j]
             else:
-                self.eso.xi[j] = 0.0          # no sample: predict only
+                self.eso.xi[j] = 0.0          # no sample of this joint: predict only
             eso3_gains(self.eso.omega[j], T, &l1, &l2, &l3)
             self.eso.z1[j] = z1p - l1 * self.eso.xi[j]
             self.eso.z2[j] = z2p - l2 * self.eso.xi[j]
@@ -492,8 +494,8 @@ cdef class CompositeController(Controller):
         cdef double tmp[3]
         cdef double cap, e, edot, nuj
         cdef int j, status = CTRL_OK
-        cdef bint fresh = (m.fresh_mask & FRESH_ENCODERS) != 0
         cdef HydCoeffs hc
+        cdef bint fresh
         self.ref_at(t, pos, vel, acc)
         tdff_step(&self.tdp, &self.td, pos, vel, acc, self.diag.xd, self.diag.xd_dot, self.diag.xd_ddot)
         # nominal rigid model at the estimated state (G1 is also the observer's map)
@@ -504,6 +506,7 @@ cdef class CompositeController(Controller):
             for j in range(3):
                 self.x3_hat[j] = self.eso.ztau[j]
         for j in range(3):
+            fresh = (m.fresh_mask & FRESH_ENCODERS) != 0 or (m.fresh_mask & (FRESH_ENC_J1 << j)) != 0
             e = self.diag.xd[j] - (m.joint_pos_rad[j] if fresh else self.eso.z1[j])
             edot = self.diag.xd_dot[j] - self.eso.z2[j]
             if self.law_kind == 0:
@@ -601,7 +604,7 @@ cdef class CompositeController(Controller):
         cdef double nu_p, n2, tau
         for j in range(3):
             self.diag.torque_sfs_nm[j] = 0.0
-        if (m.fresh_mask & FRESH_STRAINS) != 0:
+        if (m.fresh_mask & (FRESH_STRAINS | FRESH_STRAIN_L3)) != 0:
             self._modal_from_strain(m)
             for i in range(2):
                 leso3_step(&self.mop, &self.mst[i], self.diag.modal_hat[i], 0.0)
@@ -628,14 +631,15 @@ cdef class CompositeController(Controller):
         cdef double scale, dt, dte, vel, x_now, xref, xref_dot, known, hold, i_avg
         cdef HydCoeffs hc
         cdef ISMCState trial
-        cdef bint fresh_p = (m.fresh_mask & FRESH_PRESSURES) != 0
+        cdef bint fresh_p
         cdef double h = self.sch.substep_s
         dt = self.diag.t_s - self.t_srs          # time since the SRS law ran
         dte = self.diag.t_s - self.t_enc         # age of the observer's state
         for j in range(3):
             self.i_sum[j] += self.last_current[j]
-        self.i_count += 1
+            self.i_count[j] += 1
         for j in range(3):
+            fresh_p = (m.fresh_mask & FRESH_PRESSURES) != 0 or (m.fresh_mask & (FRESH_PRES_J1 << j)) != 0
             scale = self.nom.act[j].torque_scale_nm
             vel = ((1.0 - self.vel_ref_weight) * (self.eso.z2[j] + dte * (self.nu_applied[j] + self.x3_hat[j]))
                    + self.vel_ref_weight * (self.diag.xd_dot[j] + dt * self.diag.xd_ddot[j]))
@@ -645,10 +649,12 @@ cdef class CompositeController(Controller):
             self.smop.A = hc.A
             if fresh_p:
                 # the SMO runs on each pressure sample, with the mean current since the last
-                i_avg = self.i_sum[j] / self.i_count
+                i_avg = self.i_sum[j] / self.i_count[j]
                 self.smop.C = hc.C_pos / scale if i_avg >= 0.0 else hc.C_neg / scale
-                self.smop.h = h * self.i_count
+                self.smop.h = h * self.i_count[j]
                 smo_step(&self.smop, &self.smo[j], hc.torque_nm / scale, i_avg, known)
+                self.i_sum[j] = 0.0
+                self.i_count[j] = 0
             # torque now: the observer's estimate, predicted over the sample's age
             x_now = self.smo[j].xh if self.use_smo_state else hc.torque_nm / scale
             xref = (self.tau_ref[j] + self.tau_ref_dot[j] * dt + self.diag.torque_sfs_nm[j]) / scale
@@ -669,25 +675,28 @@ cdef class CompositeController(Controller):
             out.valve_current_a[j] = trial.u
             self.diag.torque_ref_nm[j] = xref * scale
             self.diag.d1_hat[j] = self.smo[j].dh
-        if fresh_p:
-            for j in range(3):
-                self.i_sum[j] = 0.0
-            self.i_count = 0
         return status
 
     cdef int _law(self, const Measurement* m, Command* out) noexcept nogil:
         cdef int status = CTRL_OK
         cdef int j_in_cycle = self.k_sub % self.sch.substeps
-        cdef double dt_enc
+        cdef int fresh[3]
+        cdef int j, any_fresh = 0
         # the observer runs on every encoder sample (once per major cycle on the default
-        # bus schedule; every substep if the encoders are sampled that fast)
-        if (m.fresh_mask & FRESH_ENCODERS) != 0 and self.diag.t_s > self.t_enc:
-            dt_enc = self.diag.t_s - self.t_enc
-            self._beso_update(m.joint_pos_rad, True, dt_enc)
+        # bus schedule; every substep if the encoders are sampled that fast); a joint whose
+        # frame is missing is predicted, the others corrected
+        for j in range(3):
+            fresh[j] = (m.fresh_mask & FRESH_ENCODERS) != 0 or (m.fresh_mask & (FRESH_ENC_J1 << j)) != 0
+            any_fresh |= fresh[j]
+        if any_fresh and self.diag.t_s > self.t_enc:
+            self._beso_update(m.joint_pos_rad, fresh, self.diag.t_s - self.t_enc)
             self.t_enc = self.diag.t_s
         elif j_in_cycle == self.sch.srs_substep and self.diag.t_s - self.t_enc > 1.5 * self.sch.major_period_s:
-            # an encoder sample is missing: predict over the major period, no correction
-            self._beso_update(m.joint_pos_rad, False, self.diag.t_s - self.t_enc)
+            # every encoder sample is missing: predict over the major period, no correction
+            fresh[0] = 0
+            fresh[1] = 0
+            fresh[2] = 0
+            self._beso_update(m.joint_pos_rad, fresh, self.diag.t_s - self.t_enc)
             self.t_enc = self.diag.t_s
         if j_in_cycle == self.sch.srs_substep or not self.have_srs:
             status |= self._srs_step(m)

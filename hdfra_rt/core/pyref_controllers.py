@@ -46,6 +46,9 @@ CTRL_NOT_ACTIVE = 16
 FRESH_ENCODERS = 1
 FRESH_PRESSURES = 2
 FRESH_STRAINS = 4
+FRESH_ENC_J1 = 0x100          # per-frame bits, << joint index
+FRESH_PRES_J1 = 0x800
+FRESH_STRAIN_L3 = 0x4000
 
 DIAG_FIELDS = (
     ("t_s", 1), ("xd", 3), ("xd_dot", 3), ("xd_ddot", 3), ("gamma_hat", 3), ("gamma_dot_hat", 3),
@@ -594,7 +597,7 @@ class PyCompositeController(PyController):
         self.tau_ref_dot = [0.0] * 3
         self.N3 = [0.0] * 6
         self.i_sum = [0.0] * 3
-        self.i_count = 0
+        self.i_count = [0, 0, 0]
         self.t_srs = 0.0
         self.t_enc = 0.0
         self.have_srs = False
@@ -637,7 +640,7 @@ class PyCompositeController(PyController):
         for j in range(2):
             self.mst[j].seed(self.diag.modal_hat[j], 0.0, 0.0)
         self.have_srs = False
-        self.i_count = 0
+        self.i_count = [0, 0, 0]
         self.t_srs = self.k_sub * self._substep_s
         self.t_enc = self.t_srs
         if self.nls is not None:
@@ -656,7 +659,7 @@ class PyCompositeController(PyController):
             acc = self.nu_applied[j] + self.x3_hat[j]
             z1p = self.z1[j] + T * self.z2[j] + 0.5 * T * T * acc
             z2p = self.z2[j] + T * acc
-            self.xi[j] = z1p - y[j] if fresh else 0.0
+            self.xi[j] = z1p - y[j] if fresh[j] else 0.0
             l1, l2, l3 = R.eso3_gains(self.omega[j], T)
             self.z1[j] = z1p - l1 * self.xi[j]
             self.z2[j] = z2p - l2 * self.xi[j]
@@ -677,7 +680,6 @@ class PyCompositeController(PyController):
         d = self.diag
         t = d.t_s
         status = CTRL_OK
-        fresh = (m.fresh & FRESH_ENCODERS) != 0
         pos, vel, acc = self.ref_at(t)
         self.td.step(pos, vel, acc, d.xd, d.xd_dot, d.xd_ddot)
         self.G1 = nominal_G1(self.z1, self.nom.arm)
@@ -689,6 +691,7 @@ class PyCompositeController(PyController):
                 self.x3_hat[j] = self.ztau[j]
         nu = [0.0] * 3
         for j in range(3):
+            fresh = (m.fresh & FRESH_ENCODERS) != 0 or (m.fresh & (FRESH_ENC_J1 << j)) != 0
             e = d.xd[j] - (m.pos[j] if fresh else self.z1[j])
             edot = d.xd_dot[j] - self.z2[j]
             if self.law_kind == 0:
@@ -767,7 +770,7 @@ class PyCompositeController(PyController):
         d = self.diag
         sfs = d.torque_sfs_nm
         sfs[0] = sfs[1] = sfs[2] = 0.0
-        if (m.fresh & FRESH_STRAINS) != 0:
+        if (m.fresh & (FRESH_STRAINS | FRESH_STRAIN_L3)) != 0:
             self._modal_from_strain(m)
             for i in range(2):
                 self.mst[i].step(d.modal_hat[i], 0.0)
@@ -791,15 +794,15 @@ class PyCompositeController(PyController):
     def _fhs_step(self, m, out):
         status = CTRL_OK
         d = self.diag
-        fresh_p = (m.fresh & FRESH_PRESSURES) != 0
         h = self._substep_s
         dt = d.t_s - self.t_srs
         dte = d.t_s - self.t_enc
         for j in range(3):
             self.i_sum[j] += self.last_current[j]
-        self.i_count += 1
+            self.i_count[j] += 1
         w = self.vel_ref_weight
         for j in range(3):
+            fresh_p = (m.fresh & FRESH_PRESSURES) != 0 or (m.fresh & (FRESH_PRES_J1 << j)) != 0
             scale = self.nom.act[j].torque_scale_nm
             vel = ((1.0 - w) * (self.z2[j] + dte * (self.nu_applied[j] + self.x3_hat[j]))
                    + w * (d.xd_dot[j] + dt * d.xd_ddot[j]))
@@ -810,10 +813,12 @@ class PyCompositeController(PyController):
             smo = self.smo[j]
             smo.A = A
             if fresh_p:
-                i_avg = self.i_sum[j] / self.i_count
+                i_avg = self.i_sum[j] / self.i_count[j]
                 smo.C = C_pos / scale if i_avg >= 0.0 else C_neg / scale
-                smo.h = h * self.i_count
+                smo.h = h * self.i_count[j]
                 smo.step(torque / scale, i_avg, known)
+                self.i_sum[j] = 0.0
+                self.i_count[j] = 0
             x_now = smo.xh if self.use_smo_state else torque / scale
             xref = (self.tau_ref[j] + self.tau_ref_dot[j] * dt + d.torque_sfs_nm[j]) / scale
             xref_dot = self.tau_ref_dot[j] / scale
@@ -831,20 +836,18 @@ class PyCompositeController(PyController):
             out[j] = ism.u
             d.torque_ref_nm[j] = xref * scale
             d.d1_hat[j] = smo.dh
-        if fresh_p:
-            self.i_sum = [0.0, 0.0, 0.0]
-            self.i_count = 0
         return status
 
     def _law(self, m, out):
         status = CTRL_OK
         d = self.diag
         j_in_cycle = self.k_sub % self._substeps
-        if (m.fresh & FRESH_ENCODERS) != 0 and d.t_s > self.t_enc:
-            self._beso_update(m.pos, True, d.t_s - self.t_enc)
+        fresh = [(m.fresh & FRESH_ENCODERS) != 0 or (m.fresh & (FRESH_ENC_J1 << j)) != 0 for j in range(3)]
+        if any(fresh) and d.t_s > self.t_enc:
+            self._beso_update(m.pos, fresh, d.t_s - self.t_enc)
             self.t_enc = d.t_s
         elif j_in_cycle == self.srs_substep and d.t_s - self.t_enc > 1.5 * self.major_period_s:
-            self._beso_update(m.pos, False, d.t_s - self.t_enc)
+            self._beso_update(m.pos, [False, False, False], d.t_s - self.t_enc)
             self.t_enc = d.t_s
         if j_in_cycle == self.srs_substep or not self.have_srs:
             status |= self._srs_step(m)

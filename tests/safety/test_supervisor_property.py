@@ -15,9 +15,11 @@ SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[Healt
        w=st.tuples(st.floats(0.1, 2.5), st.floats(0.1, 3.0), st.floats(0.1, 3.0)),
        drop=st.sampled_from([0.0, 0.01, 0.05]), seed=st.integers(0, 2**16))
 def test_nominal_within_limits_never_trips(a, w, drop, seed):
-    # |q| < limits, |q'| = a*w < velocity limits (6, 4.5, 5 rad/s)
-    tr = Traffic(seed=seed, drop=drop, amplitude=a, freq=w)
-    tr.run(1.5)
+    # |q| < limits, |q'| = a*w < velocity limits (6, 4.5, 5 rad/s). Armed after 0.5 s of
+    # traffic: the lossy timeouts need evidence of loss on the other inputs first (at 1 %
+    # loss about 10 misses in 0.5 s; docs/safety.md, "Frame timeouts")
+    tr = Traffic(seed=seed, drop=drop, amplitude=a, freq=w, arm_at=0.5)
+    tr.run(2.0)
     assert tr.t_trip is None, tr.sup.first_cause()
 
 

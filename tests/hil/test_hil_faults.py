@@ -1,0 +1,79 @@
+"""Fault injection over the virtual bus: every fault class is detected within 3 major
+cycles (30 ms) of its onset, the valves are commanded safe in the same substep, the run
+ends without an uncaught exception, and the logs are complete (docs/safety.md)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hil.harness import run_case
+
+ONSET = 1.5
+DURATION = 2.2
+DETECT_BOUND_S = 0.030
+SUBSTEP_S = 0.001
+
+FAULTS = [
+    "drop:EncoderJ2@1.5s+0.5s",
+    "delay:5ms@1.5s",
+    "duplicate:PressureJ1@1.5s",
+    "reorder:EncoderJ1@1.5s",
+    "crc:PressureJ1@1.5s",
+    "stuck-counter:EncoderJ3@1.5s",
+    "encoder-timeout:J2@1.5s",
+    "pressure-timeout:J1@1.5s",
+    "strain-timeout@1.5s",
+    "sensor-stuck:pressure-J1@1.5s",
+    "sensor-nan:encoder-J1@1.5s",
+    "sensor-range:pressure-J2@1.5s",
+    "node-silence:ValveJ1@1.5s",
+    "amp-fault:J3@1.5s",
+    "estop@1.5s",
+    "bus-error@1.5s+0.1s",
+    "kill-plant@1.5s",
+]
+
+
+@pytest.mark.parametrize("spec", FAULTS)
+def test_fault_is_detected_and_made_safe(spec):
+    res = run_case("cc", "paper-nominal", transport="virtual", duration_s=DURATION, faults=[spec])
+    s = res.summary
+    assert s["safety"]["tripped"], f"{spec}: no trip; events {s['safety']['events'][:5]}"
+    (f,) = s["faults"]
+    assert f["onset_s"] is not None and f["detected_s"] is not None, f
+    assert f["detected_s"] - f["onset_s"] <= DETECT_BOUND_S + 1e-9, f
+    assert f["safe_s"] is not None and f["safe_s"] - f["detected_s"] <= SUBSTEP_S + 1e-9, f
+    assert f["cause"] and f["logs_complete"], f
+    # after the safe command every setpoint the controller sent is zero
+    k_safe = int(round(f["safe_s"] / SUBSTEP_S))
+    assert np.all(res.current[res.t > f["safe_s"] + 2 * SUBSTEP_S] == 0.0), spec
+    assert k_safe > 0
+
+
+def test_no_fault_no_trip():
+    res = run_case("cc", "paper-nominal", transport="virtual", duration_s=DURATION)
+    assert not res.summary["safety"]["tripped"], res.summary["safety"]["events"][:5]
+    assert res.summary["faults"] == []
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "not met yet: with 5 % of every device frame lost, CC no longer tracks (measured without the "
+    "supervisor: RMSE_ss 5.6e-4 / 2.1 / 1.5 rad; encoder frames of J2 alone lost at 5 %: 3.8e-4 / "
+    "1.8e-3 / 2.8e-3 rad; pressure or strain frames alone: unaffected); the supervisor stays quiet "
+    "(lossy mode) until the position limit trips. See docs/safety.md, 'Known gaps'."))
+def test_five_percent_random_drops_keep_tracking_without_a_trip():
+    nominal = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0)
+    lossy = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0, faults=["drop:0.05"])
+    assert not lossy.summary["safety"]["tripped"], lossy.summary["safety"]["first"]
+    a, b = lossy.summary["metrics"]["rmse_ss_rad"], nominal.summary["metrics"]["rmse_ss_rad"]
+    assert all(x <= 2.0 * y for x, y in zip(a, b)), (a, b)
+
+
+def test_killed_controller_leaves_the_valves_to_their_watchdogs():
+    """The controller dies (sends nothing more, no safe state): in real time the
+    amplifiers' setpoint watchdogs (20 ms) must put the valves to their fail-safe state."""
+    res = run_case("pid", "paper-nominal", transport="virtual", mode="realtime", duration_s=1.6,
+                   faults=["kill-controller@1.2s"])
+    f = res.summary["faults"][0]
+    assert f["kind"] == "kill-controller" and f["onset_s"] is not None
+    assert all(st.startswith("FAULT") for st in f["valve_states_at_end"]), f
