@@ -55,7 +55,7 @@ def record_closed_loop(ctrl, cfg, duration_s=0.3, scenario=None, plant_params=No
     from hil.plant.model import Plant
     from hil.plant.params import load_plant_params
     from hil.scenarios import get_scenario
-    from hil.trajectory import reference_table
+    from hdfra_rt.reference import reference_table
 
     from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices
 

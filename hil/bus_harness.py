@@ -32,7 +32,7 @@ from hdfra_rt.node import ControllerNode
 from .closed_loop import RunResult, _result
 from .plant.params import load_plant_params
 from .plant_sim import PlantSimulator
-from .trajectory import reference_table
+from hdfra_rt.reference import reference_table
 
 BOOT_TIMEOUT_S = 10.0
 

@@ -25,7 +25,7 @@ from .metrics import disturbance_error_ratio, tracking_metrics
 from .plant.model import Plant
 from .plant.params import PlantParams, load_plant_params
 from .scenarios import Scenario
-from .trajectory import reference_table
+from hdfra_rt.reference import reference_table
 
 SETTLE_S = 1.0
 

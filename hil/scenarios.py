@@ -17,7 +17,7 @@ import numpy as np
 
 from hdfra_rt.errors import UserError
 
-PAPER_TRAJECTORY = ("cos(2*t)", "0.8*sin(1.5*t)", "0.3*sin(1.2*t)")
+from hdfra_rt.reference import PAPER_TRAJECTORY  # noqa: E402 - the one definition
 PAPER_DURATION_S = 10.0
 D_AMPLITUDE = (1e-3, 1e-4, 1e-4)
 

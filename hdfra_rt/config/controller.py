@@ -192,26 +192,36 @@ def load_controller_config(path: str | Path | None = None,
 
 
 # ------------------------------------------------------------------ nominal model vectors
-def nominal_arm_vector(cfg: ControllerConfig) -> np.ndarray:
-    """The controller's parameter vector for nominal_arm.h / nominal_rigid.h (derive.py order)."""
+def arm_parameter_vector(v: Mapping[str, Any], prefix: str) -> np.ndarray:
+    """The parameter vector of the generated dynamics (hil/plant/derive.py order) from a
+    flat mapping with the arm keys under `prefix` (``"nominal."`` for the controller's
+    own model, ``"arm."`` for the plant's): the one place this physics is written."""
     from ..core.beam import ModalShapes
 
-    v = cfg.values
-    L3, w3 = v["nominal.link3_length_m"], v["nominal.link3_density_kg_m"]
+    def g(key):
+        return v[prefix + key]
+
+    L3, w3 = g("link3_length_m"), g("link3_density_kg_m")
     I = ModalShapes.pinned_free(L3).integrals()
-    ei = v["nominal.link3_bending_stiffness_nm2"]
-    r1, r2 = v["nominal.link1_top_radius_m"], v["nominal.link1_bottom_radius_m"]
-    j_column = v["nominal.link1_density_kg_m"] * v["nominal.link1_length_m"] * (r1 * r1 + r1 * r2 + r2 * r2) / 3.0
-    j1 = v["nominal.turntable_inertia_kgm2"] + j_column + v["nominal.actuator2_mass_kg"] * r1 * r1
+    ei = g("link3_bending_stiffness_nm2")
+    r1, r2 = g("link1_top_radius_m"), g("link1_bottom_radius_m")
+    # column: thin tapered shell, mean square radius of a linear taper
+    j_column = g("link1_density_kg_m") * g("link1_length_m") * (r1 * r1 + r1 * r2 + r2 * r2) / 3.0
+    j1 = g("turntable_inertia_kgm2") + j_column + g("actuator2_mass_kg") * r1 * r1
     return np.array([
-        v["nominal.link1_length_m"], v["nominal.link2_length_m"], L3,
-        v["nominal.actuator2_mass_kg"], v["nominal.actuator3_mass_kg"], v["nominal.payload_mass_kg"],
-        j1, v["nominal.link2_density_kg_m"], w3, v["nominal.gravity_m_s2"],
+        g("link1_length_m"), g("link2_length_m"), L3,
+        g("actuator2_mass_kg"), g("actuator3_mass_kg"), g("payload_mass_kg"),
+        j1, g("link2_density_kg_m"), w3, g("gravity_m_s2"),
         w3 * L3, w3 * L3**2 / 2.0, w3 * L3**3 / 3.0,
         w3 * I["int_phi"][0], w3 * I["int_phi"][1], w3 * I["int_l_phi"][0], w3 * I["int_l_phi"][1],
         w3 * I["int_phi_phi"][0, 0], w3 * I["int_phi_phi"][0, 1], w3 * I["int_phi_phi"][1, 1],
         I["phi_tip"][0], I["phi_tip"][1], ei * I["int_phidd_sq"][0], ei * I["int_phidd_sq"][1],
     ], dtype=float)
+
+
+def nominal_arm_vector(cfg: ControllerConfig) -> np.ndarray:
+    """The controller's parameter vector for nominal_arm.h / nominal_rigid.h."""
+    return arm_parameter_vector(cfg.values, "nominal.")
 
 
 def strain_to_modal_matrix(cfg: ControllerConfig) -> np.ndarray:

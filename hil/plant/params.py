@@ -128,26 +128,11 @@ class PlantParams:
         return ModalShapes.pinned_free(self["arm.link3_length_m"])
 
     def arm_vector(self) -> np.ndarray:
-        """The parameter vector of the generated dynamics (hil/plant/derive.py order)."""
-        v = self.values
-        L3, w3 = v["arm.link3_length_m"], v["arm.link3_density_kg_m"]
-        I = self.shapes.integrals()
-        ei = v["arm.link3_bending_stiffness_nm2"]
-        r1, r2 = v["arm.link1_top_radius_m"], v["arm.link1_bottom_radius_m"]
-        # column: thin tapered shell, mean square radius of a linear taper
-        j_column = v["arm.link1_density_kg_m"] * v["arm.link1_length_m"] * (r1 * r1 + r1 * r2 + r2 * r2) / 3.0
-        j1 = v["arm.turntable_inertia_kgm2"] + j_column + v["arm.actuator2_mass_kg"] * r1 * r1
-        return np.array([
-            v["arm.link1_length_m"], v["arm.link2_length_m"], L3,
-            v["arm.actuator2_mass_kg"], v["arm.actuator3_mass_kg"], v["arm.payload_mass_kg"],
-            j1, v["arm.link2_density_kg_m"], w3, v["arm.gravity_m_s2"],
-            w3 * L3, w3 * L3**2 / 2.0, w3 * L3**3 / 3.0,
-            w3 * I["int_phi"][0], w3 * I["int_phi"][1],
-            w3 * I["int_l_phi"][0], w3 * I["int_l_phi"][1],
-            w3 * I["int_phi_phi"][0, 0], w3 * I["int_phi_phi"][0, 1], w3 * I["int_phi_phi"][1, 1],
-            I["phi_tip"][0], I["phi_tip"][1],
-            ei * I["int_phidd_sq"][0], ei * I["int_phidd_sq"][1],
-        ], dtype=float)
+        """The parameter vector of the generated dynamics (hil/plant/derive.py order),
+        computed by the same function as the controller's nominal one."""
+        from hdfra_rt.config.controller import arm_parameter_vector
+
+        return arm_parameter_vector(self.values, "arm.")
 
     def modal_damping(self) -> np.ndarray:
         """Modal viscous coefficients c_i = 2 zeta sqrt(K_i m_i) (N s/m per modal unit)."""

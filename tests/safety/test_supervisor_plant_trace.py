@@ -15,7 +15,7 @@ def _trace(controller: str, duration: float = 10.0):
     from hil.plant.model import Plant
     from hil.plant.params import load_plant_params
     from hil.scenarios import get_scenario
-    from hil.trajectory import reference_table
+    from hdfra_rt.reference import reference_table
 
     cfg = load_controller_config()
     params = load_plant_params()

@@ -1,4 +1,5 @@
-"""Desired trajectories: three expressions of t, or a CSV of t and three angles.
+"""Desired trajectories (the controller's reference): three expressions of t, or a CSV of
+t and three angles. Used by the deployed controller (hdfra-rt run) and the HIL rig.
 
 The reference table given to the controller holds position, velocity and acceleration
 per joint, sampled at the substep. Expressions are differentiated symbolically-free:
@@ -82,3 +83,11 @@ def _table_from_csv(path: Path, t: np.ndarray) -> np.ndarray:
     for k in range(3):
         table[:, :, k] = spline(tc, k)
     return table
+
+
+PAPER_TRAJECTORY = ("cos(2*t)", "0.8*sin(1.5*t)", "0.3*sin(1.2*t)")
+
+
+def paper_reference_table(spec: str | None, duration_s: float, dt_s: float) -> np.ndarray:
+    """The reference table of the paper's trajectory (section 5), or of `spec`."""
+    return reference_table(spec or PAPER_TRAJECTORY, duration_s, dt_s)
