@@ -74,6 +74,7 @@ cdef class ControllerNode:
     cdef readonly long late_frames
     cdef public double burst_gap_s     # lockstep: quiet time that ends a SYNC's answer burst
     cdef long quiet_substeps
+    cdef readonly double burst_mean_s   # mean time from SYNC to its last answer (EWMA)
     cdef object clock
 
     def __init__(self, bus, controller, schedule, codec=None, on_substep=None):
@@ -109,8 +110,9 @@ cdef class ControllerNode:
         self.lockstep = False
         self.lockstep_timeout_s = 2.0
         self.answer_timeout_s = 0.0008
-        self.burst_gap_s = 0.02
+        self.burst_gap_s = 0.005
         self.quiet_substeps = 0
+        self.burst_mean_s = 0.0
         self.clock = None
 
     def attach_supervisor(self, Supervisor sup):
@@ -212,8 +214,12 @@ cdef class ControllerNode:
         devices answer a SYNC in one burst; a frame missing from a burst is late or lost,
         and waiting the whole timeout for it would stall a lockstep run)."""
         cdef set pending = set(ids)
-        now = time.perf_counter()
-        deadline = now + timeout_s
+        cdef double gap
+        t0 = time.perf_counter()
+        deadline = t0 + timeout_s
+        # the quiet gap adapts to how long this machine takes to answer a SYNC (an
+        # emulated guest is 30 times slower than the host): 5 x the mean burst time
+        gap = max(gap_s, 5.0 * self.burst_mean_s) if gap_s >= 0.0 else -1.0
         while pending:
             now = time.perf_counter()
             left = deadline - now
@@ -228,8 +234,10 @@ cdef class ControllerNode:
                 continue
             if self._take(msg) == RX_OK:
                 pending.discard(msg.arbitration_id)
-            if gap_s >= 0.0:
-                deadline = min(deadline, time.perf_counter() + gap_s)
+            if gap >= 0.0:
+                deadline = min(deadline, time.perf_counter() + gap)
+        if ids:
+            self.burst_mean_s += 0.05 * ((time.perf_counter() - t0) - self.burst_mean_s)
         return True
 
     # ------------------------------------------------------------------ boot

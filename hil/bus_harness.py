@@ -140,7 +140,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
             raise
         node.lockstep = mode == "lockstep"
         node.lockstep_timeout_s = 2.0 if transport == "virtual" else 30.0
-        node.burst_gap_s = 0.02 if transport == "virtual" else 2.0
+        node.burst_gap_s = 0.005      # a floor: the node adapts it to the machine's speed
         timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress)
     finally:
         node.safe_stop()
