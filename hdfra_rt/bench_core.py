@@ -23,7 +23,7 @@ their working regime. Each timed pass replays that recording from a fresh activa
 which reproduces the recorded run exactly (the controller is deterministic).
 
 Targets (reported, not asserted): one CC major cycle <= 20 us; python_ratio >= 30.
-``record_closed_loop`` is also the closed-loop driver of the controller tests.
+The closed-loop driver of the controller tests is hil.recording.record_closed_loop.
 """
 from __future__ import annotations
 
@@ -38,94 +38,52 @@ TARGET_PYTHON_RATIO = 30.0
 CONTROLLERS = ("cc", "adrc", "pid")
 
 
-# ---------------------------------------------------------------------- closed loop
-def record_closed_loop(ctrl, cfg, duration_s=0.3, scenario=None, plant_params=None, shadows=(),
-                       keep_diag=True, sensors=None):
-    """Run ``ctrl`` around the plant the way hil.closed_loop.run_direct does and record
-    every substep: the measurement the controller saw (pos, pa, pb, strain, fresh), its
-    currents, status and diagnostics, the true SRS lumped disturbance x3_true, the true
-    plant coordinates at the sample (q_true, qd_true: 3 joints + 2 modes, before the
-    substep's integration) and the joint angles after it (gamma). ``shadows``: more
-    controllers fed the very same measurements (open loop, e.g. the Python twin); their
-    currents/statuses/diagnostics are recorded too.
+# ---------------------------------------------------------------------- inputs
+def synthetic_recording(cfg, duration_s=1.0):
+    """A measurement sequence for timing the controllers, made without the plant (hdfra_rt
+    must not import hil): the arm on the paper's trajectory, the chamber pressures that the
+    nominal rigid model says hold it there, quantised like the bus, with the bus
+    schedule's fresh masks (encoders once per major cycle, pressures and strains on
+    alternate substeps). The laws then run their working regime's code paths; the closed
+    loop itself is recorded by hil.recording.record_closed_loop (tests)."""
+    from hdfra_rt.core.nominal import NominalView
+    from hdfra_rt.io_types_py import FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
+    from hdfra_rt.reference import paper_reference_table
 
-    The first measurement (substep 0) is the one given to activate(); ``meas0`` holds it.
-    """
-    from hil.closed_loop import SensorModel, ValveAmplifiers
-    from hil.plant.model import Plant
-    from hil.plant.params import load_plant_params
-    from hil.scenarios import get_scenario
-    from hdfra_rt.reference import reference_table
-
-    from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices
-
-    scenario = scenario or get_scenario("paper-nominal")
-    plant_params = plant_params or load_plant_params()
     h = cfg.substep_s
     n = int(round(duration_s / h))
-    plant = Plant(plant_params)
-    rest = plant.reset(scenario.gamma0)
-    sensors = sensors or SensorModel(substeps=cfg.substeps, seed=scenario.seed,
-                                     gauge_positions_m=tuple(cfg["nominal.gauge_positions_m"]),
-                                     half_depth_m=plant_params["arm.link3_half_depth_m"])
-    sensors.attach(plant)
-    amps = ValveAmplifiers(h)
-    amps.actual[:] = rest.hold_current_a
-    amps.pending[:] = rest.hold_current_a
-    table = reference_table(scenario.trajectory, duration_s + 2 * h, h)
-    everyone = (ctrl,) + tuple(shadows)
-    for c in everyone:
-        c.set_reference(table, h)
-    rec = {
-        "pos": np.empty((n, 3)), "pa": np.empty((n, 3)), "pb": np.empty((n, 3)), "strain": np.empty((n, 2)),
-        "fresh": np.empty(n, dtype=np.uint32), "current": np.empty((n, 3)), "status": np.empty(n, dtype=np.int64),
-        "x3_true": np.empty((n, 3)), "gamma": np.empty((n, 3)),
-        "q_true": np.empty((n, 5)), "qd_true": np.empty((n, 5)), "t": np.arange(n) * h, "table": table,
-        "shadow_current": [np.empty((n, 3)) for _ in shadows],
-        "shadow_status": [np.empty(n, dtype=np.int64) for _ in shadows],
-    }
-    if keep_diag:
-        rec["diag"] = np.empty((n, DIAG_SIZE))
-        rec["shadow_diag"] = [np.empty((n, DIAG_SIZE)) for _ in shadows]
-    sl_nu = diag_slices()["nu"]
-    dbuf = np.empty(DIAG_SIZE)
-    sim = plant.sim
-    fresh = sensors.sample(plant, 0)
-    rec["meas0"] = {"joint_pos_rad": sensors.pos.copy(), "p_a_pa": sensors.pa.copy(), "p_b_pa": sensors.pb.copy(),
-                    "strain": sensors.strain.copy(), "fresh_mask": fresh}
-    for c in everyone:
-        c.activate(rec["meas0"])
-    cur = np.zeros(3)
-    scur = np.zeros(3)
+    table = paper_reference_table(None, duration_s + 2 * h, h)
+    nom = NominalView(cfg)
+    v = cfg.values
+    ps, pt = v["nominal.supply_pressure_pa"], v["nominal.return_pressure_pa"]
+    areas = [(v["nominal.motor_displacement_m3_rad"], v["nominal.motor_displacement_m3_rad"])] + [
+        (v["nominal.cylinder_cap_area_m2"][i], v["nominal.cylinder_annulus_area_m2"][i]) for i in range(2)]
+    lsb = 2 * np.pi / 2**20
+    rec = {"pos": np.empty((n, 3)), "pa": np.empty((n, 3)), "pb": np.empty((n, 3)), "strain": np.zeros((n, 2)),
+           "fresh": np.empty(n, dtype=np.uint32), "table": table}
     for k in range(n):
-        if k > 0:
-            fresh = sensors.sample(plant, k)
-        rec["pos"][k], rec["pa"][k], rec["pb"][k] = sensors.pos, sensors.pa, sensors.pb
-        rec["strain"][k] = sensors.strain
-        rec["fresh"][k] = fresh
-        rec["status"][k] = ctrl.step_arrays(sensors.pos, sensors.pa, sensors.pb, sensors.strain, fresh, cur)
-        ctrl.diag_into(dbuf)
-        if keep_diag:
-            rec["diag"][k] = dbuf
-        for i, s in enumerate(shadows):
-            rec["shadow_status"][i][k] = s.step_arrays(sensors.pos, sensors.pa, sensors.pb, sensors.strain, fresh, scur)
-            rec["shadow_current"][i][k] = scur
-            if keep_diag:
-                s.diag_into(rec["shadow_diag"][i][k])
-        rec["current"][k] = cur
-        i_eff = amps.on_sync()
-        amps.pending[:] = cur
-        d_acc, d_rate = scenario.disturbance(k * h, k)
-        sim.set_disturbance(d_acc, d_rate)
-        rec["q_true"][k], rec["qd_true"][k] = sim.q, sim.qd
-        acc_true = sim.derivative(sim.get_state(), i_eff)[5:8]
-        rec["x3_true"][k] = acc_true - dbuf[sl_nu]
-        sim.step(i_eff, h)
-        rec["gamma"][k] = sim.q[:3]
+        pos, vel, acc = table[k, :, 0], table[k, :, 1], table[k, :, 2]
+        G1, Phi = nom.rigid(pos, vel)
+        tau = G1 @ acc + Phi
+        rec["pos"][k] = np.round(pos / lsb) * lsb
+        for j in range(3):
+            arm = nom.hydraulics(j, pos[j], 0.5 * (ps + pt), 0.5 * (ps + pt))["arm"]
+            mean = 0.5 * (ps + pt)
+            # a load pressure that makes arm (pa A - pb B) = tau around the mean pressure
+            dp = tau[j] / (arm * (areas[j][0] + areas[j][1]))
+            rec["pa"][k, j] = np.round((mean + dp) / 500.0) * 500.0
+            rec["pb"][k, j] = np.round((mean - dp) / 500.0) * 500.0
+        mask = 0
+        if k % cfg.substeps == 1 % cfg.substeps:
+            mask |= FRESH_ENCODERS
+        mask |= FRESH_PRESSURES if k % 2 == 0 else FRESH_STRAINS
+        rec["fresh"][k] = mask
+    rec["meas0"] = {"joint_pos_rad": rec["pos"][0].copy(), "p_a_pa": rec["pa"][0].copy(),
+                    "p_b_pa": rec["pb"][0].copy(), "strain": rec["strain"][0].copy(),
+                    "fresh_mask": FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS}
     return rec
 
 
-# ---------------------------------------------------------------------- statistics
 def _stats_us(samples_ns) -> dict:
     xs = np.sort(np.asarray(samples_ns, dtype=float)) / 1000.0
     if xs.size == 0:
@@ -203,7 +161,8 @@ def bench_controller(name, cfg=None, record_s=1.0, passes=50, py_passes=3, py_ca
 
     cfg = cfg or load_controller_config()
     ctrl = make_controller(name, cfg)
-    rec = record_closed_loop(ctrl, cfg, duration_s=record_s, keep_diag=False)
+    rec = synthetic_recording(cfg, duration_s=record_s)
+    ctrl.set_reference(rec["table"], cfg.substep_s)
     major, fast = _time_compiled(ctrl, rec, passes)
     pctrl = make_py_controller(name, cfg)
     pctrl.set_reference(rec["table"], cfg.substep_s)

@@ -191,7 +191,7 @@ def test_currents_never_exceed_the_limit(impl, name, seq, i_max, offset):
 
 @pytest.mark.parametrize("name", ["cc", "adrc", "pid"])
 def test_currents_within_limit_on_the_closed_loop(name):
-    from hdfra_rt.bench_core import record_closed_loop
+    from hil.recording import record_closed_loop
 
     cfg = load_controller_config(overrides={"limits.valve_current_max_a": 0.01})
     rec = record_closed_loop(C.make_controller(name, cfg), cfg, duration_s=0.5, keep_diag=False)

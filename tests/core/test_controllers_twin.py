@@ -17,7 +17,7 @@ import math
 import numpy as np
 import pytest
 
-from hdfra_rt.bench_core import record_closed_loop
+from hil.recording import record_closed_loop
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.core import controllers as C
 from hdfra_rt.core import pyref_controllers as P
