@@ -116,8 +116,8 @@ def _row(label: str, s: dict) -> str:
 
 def _print_loop(r: dict) -> None:
     ra = r.get("rt_applied", {})
-    print(f"  {r['cycles']} cycles of {r['period_us']} us, spin {r['spin_us']} us, synthetic work "
-          f"{r['busy_us']} us; SCHED_FIFO {ra.get('sched_fifo') or 'no'}, cpu {ra.get('affinity') or 'any'}, "
+    print(f"  {r['cycles']} cycles of {r['period_us']} us, spin {r['spin_us']} us, worker "
+          f"{r.get('worker', 'synthetic')}; SCHED_FIFO {ra.get('sched_fifo') or 'no'}, cpu {ra.get('affinity') or 'any'}, "
           f"mlockall {'yes' if ra.get('mlockall') else 'no'}")
     for w in ra.get("warnings") or []:
         print(f"  warning: {w}")

@@ -2,9 +2,11 @@
 wake latency / compute percentiles, and cyclictest (rt-tests) in the same command with
 the same interval and priority when it is installed.
 
-Plug the real controller in with worker_factory(schedule, bus, plant_bus) -> worker
-(a CycleWorker or a Python io_and_step object); the default is SyntheticWorker
-(SYNC + drain + ~busy_us of compiled work + one setpoint frame + a 3-frame plant echo).
+The default worker runs the full controller step (ControllerReplayWorker: SYNC, drain,
+the compiled CC on a recorded measurement sequence, the setpoint frame through the
+compiled codec); worker_factory(schedule, bus, plant_bus) -> worker replaces it, e.g.
+default_worker_factory(busy_us) for the SyntheticWorker (SYNC + drain + ~busy_us of
+compiled work + one setpoint frame + a 3-frame plant echo).
 """
 from __future__ import annotations
 
@@ -108,6 +110,66 @@ def default_worker_factory(busy_us: float) -> Callable[[Schedule, Any, Any], Any
     return make
 
 
+class ControllerReplayWorker:
+    """The loop bench's worker with the full controller step: per substep SYNC out, the
+    bus drained, the composite controller (compiled, the deployed CC) stepped on the next
+    measurement of a recorded sequence (hdfra_rt.bench_core.synthetic_recording: the bus
+    schedule's fresh masks), and its ValveSetpoints frame encoded by the compiled codec
+    and sent; a plant-side echo of 3 frames per substep keeps the drain honest."""
+
+    def __init__(self, bus, plant_bus, cycles: int):
+        from ..bench_core import synthetic_recording
+        from ..can.codec import CommandBuffer, ControllerCodec
+        from ..config.controller import load_controller_config
+        from ..core.controllers import make_controller
+
+        import can
+
+        self.can = can
+        cfg = load_controller_config()
+        self.rec = synthetic_recording(cfg, duration_s=min(cycles, 20_000) * cfg.substep_s + 0.02)
+        self.n = self.rec["fresh"].size
+        self.ctrl = make_controller("cc", cfg)
+        self.ctrl.set_reference(self.rec["table"], cfg.substep_s)
+        self.ctrl.activate(self.rec["meas0"])
+        self.codec = ControllerCodec()
+        self.cmd = CommandBuffer()
+        self.bus, self.plant = bus, plant_bus
+        self.out = np.zeros(3)
+        self.sync_id = self.codec.frame_id("Sync")
+        self.echo = [can.Message(arbitration_id=self.codec.frame_id(name), data=bytes(6), is_extended_id=False)
+                     for name in ("PressureJ1", "PressureJ2", "PressureJ3")]
+
+    def io_and_step(self, substep_index, major_index, t_sched_s):
+        import time
+
+        from .loop import StepResult
+
+        k = int(round(t_sched_s * 1000.0)) % self.n
+        self.bus.send(self.can.Message(arbitration_id=self.sync_id, data=bytes([k % 240 + 1]),
+                                       is_extended_id=False))
+        for m in self.echo:
+            self.plant.send(m)
+        got = 0
+        while self.bus.recv(timeout=0) is not None:
+            got += 1
+        t_drained = time.monotonic_ns()
+        r = self.rec
+        self.ctrl.step_arrays(r["pos"][k], r["pa"][k], r["pb"][k], r["strain"][k], int(r["fresh"][k]), self.out)
+        self.cmd.set(self.out)
+        _status, data = self.codec.encode_setpoints_py(self.cmd)
+        self.bus.send(self.can.Message(arbitration_id=self.codec.frame_id("ValveSetpoints"), data=data,
+                                       is_extended_id=False))
+        return StepResult(2, got, 0, t_drained, time.monotonic_ns(), 0)
+
+
+def controller_worker_factory(cycles: int) -> Callable[[Schedule, Any, Any], Any]:
+    def make(schedule: Schedule, bus: Any, plant_bus: Any) -> Any:
+        return ControllerReplayWorker(bus, plant_bus, cycles)
+
+    return make
+
+
 def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: float = 150.0,
                    cpu: int | None = None, period_us: int = 1000, substeps: int = 10,
                    busy_us: float = 8.0, worker_factory: Callable[..., Any] | None = None,
@@ -120,7 +182,7 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
     schedule = Schedule(major_period_ns=period_us * 1000 * substeps, substeps=substeps,
                         spin_ns=int(round(spin_us * 1000)))
     settings = RtSettings(priority=priority, cpu=cpu, mlock=mlock, require_rt=require_rt)
-    factory = worker_factory or default_worker_factory(busy_us)
+    factory = worker_factory or controller_worker_factory(cycles)
     bus = can.Bus(interface="virtual", channel=BENCH_CHANNEL, receive_own_messages=False)
     plant = can.Bus(interface="virtual", channel=BENCH_CHANNEL, receive_own_messages=False)
     try:
@@ -140,6 +202,7 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
         "period_us": period_us,
         "spin_us": spin_us,
         "busy_us": busy_us,
+        "worker": "controller (CC replay)" if worker_factory is None else "custom",
         "priority": priority,
         "cpu": cpu,
         "rt_applied": {"sched_fifo": result.rt["sched_fifo_priority"], "affinity": result.rt["affinity"],

@@ -15,13 +15,21 @@ from hdfra_rt.rt.timing_log import read_timing_log
 can = pytest.importorskip("can")
 
 
-def test_run_without_controller_worker_is_a_clear_error(tmp_path, capsys, monkeypatch):
-    monkeypatch.delitem(sys.modules, "hdfra_rt.controller_worker", raising=False)
-    cfg = tmp_path / "c.toml"
-    cfg.write_text("")
-    rc = main(["run", "--bus", "virtual:hdfra-t-run0", "--config", str(cfg), "--duration", "0.1"])
+def test_run_with_no_devices_on_the_bus_is_a_clear_error(tmp_path, capsys):
+    """The controller worker boots the devices first: with nobody on the bus, one line
+    naming the silent nodes and exit code 2, no traceback."""
+    import os
+
+    from hdfra_rt.config.controller import DEFAULT_CONTROLLER_FILE
+
+    os.environ["HDFRA_BOOT_TIMEOUT_S"] = "0.3"
+    try:
+        rc = main(["run", "--bus", "virtual:hdfra-t-run0", "--config", str(DEFAULT_CONTROLLER_FILE),
+                   "--duration", "0.1", "--progress", "off"])
+    finally:
+        del os.environ["HDFRA_BOOT_TIMEOUT_S"]
     err = capsys.readouterr().err
-    assert rc == 2 and "controller worker is not available" in err
+    assert rc == 2 and "no boot-up heartbeat" in err and "ValveJ1" in err
     assert err.count("\n") == 1
 
 
