@@ -239,14 +239,20 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
     t_all = np.asarray(truth["t"])
     q = np.asarray(truth["q"])
     qd = np.asarray(truth["qd"])
-    # truth row n is the plant at SYNC n (the n-th SYNC the controller sent, also in real
-    # time, where the plant integrates against the wall clock between SYNCs); use rows
-    # 1..N like the direct path: the error of sample n is against gamma_d(n h)
-    idx = np.arange(1, min(len(t_all), rec.n))
-    t = idx * h
+    # truth row n is the plant at the n-th SYNC. Lockstep: SYNC n is substep n. Real time:
+    # after an overrun the loop skips periods, so the substep of a row comes from its
+    # time since the first SYNC (the plant integrates against the wall clock)
+    if mode == "lockstep":
+        idx = np.arange(1, min(len(t_all), rec.n))
+        k_of = idx.copy()
+    else:
+        k_all = np.round((t_all - t_all[0]) / h).astype(int)
+        idx = np.nonzero((k_all >= 1) & (k_all < rec.n))[0]
+        k_of = k_all[idx]
+    t = k_of * h
     gamma = q[idx, :3]
     modal = q[idx, 3:5]
-    k_of = np.clip(idx, 0, table.shape[0] - 1)
+    k_of = np.clip(k_of, 0, table.shape[0] - 1)
     gamma_d = table[k_of, :, 0]
     # the controller's command and diagnostics at the substep just before each sample
     k_cmd = np.clip(k_of - 1, 0, rec.n - 1)
