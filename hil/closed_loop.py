@@ -19,7 +19,8 @@ import numpy as np
 
 from hdfra_rt.config.controller import ControllerConfig, load_controller_config
 from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
-from hdfra_rt.io_types_py import FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
+from hdfra_rt.io_types_py import (FRESH_ENC_J1, FRESH_ENCODERS, FRESH_PRES_J1, FRESH_PRESSURES,
+                                  FRESH_STRAIN_L3, FRESH_STRAINS, FRESH_VALVE_J1)
 
 from .metrics import disturbance_error_ratio, tracking_metrics
 from .plant.model import Plant
@@ -128,10 +129,10 @@ class RunResult:
 
 
 FRAME_BITS = {
-    **{f"EncoderJ{j + 1}": 0x100 << j for j in range(3)},
-    **{f"PressureJ{j + 1}": 0x800 << j for j in range(3)},
-    "StrainL3": 0x4000,
-    **{f"ValveStatusJ{j + 1}": 0x8000 << j for j in range(3)},
+    **{f"EncoderJ{j + 1}": FRESH_ENC_J1 << j for j in range(3)},
+    **{f"PressureJ{j + 1}": FRESH_PRES_J1 << j for j in range(3)},
+    "StrainL3": FRESH_STRAIN_L3,
+    **{f"ValveStatusJ{j + 1}": FRESH_VALVE_J1 << j for j in range(3)},
 }
 FRESH_GROUPS = (
     (FRESH_ENCODERS, ("EncoderJ1", "EncoderJ2", "EncoderJ3")),

@@ -30,21 +30,7 @@ from hdfra_rt.core.blocks cimport (fhan, clamp, sat, fal, eso3_gains, TDParams, 
 
 from .nominal import build_nominal
 
-DIAG_FIELDS = (
-    ("t_s", 1), ("xd", 3), ("xd_dot", 3), ("xd_ddot", 3), ("gamma_hat", 3), ("gamma_dot_hat", 3),
-    ("x3_hat", 3), ("nu", 3), ("s", 3), ("torque_ref_nm", 3), ("torque_meas_nm", 3),
-    ("d1_hat", 3), ("current_a", 3), ("modal_hat", 2), ("modal_dot_hat", 2), ("torque_sfs_nm", 3),
-)
-DIAG_SIZE = sum(n for _, n in DIAG_FIELDS)
-
-
-def diag_slices():
-    """name -> slice into the flat diagnostics vector (see Controller.diag_into)."""
-    out, i = {}, 0
-    for name, n in DIAG_FIELDS:
-        out[name] = slice(i, i + n)
-        i += n
-    return out
+from .diag import DIAG_FIELDS, DIAG_SIZE, diag_slices  # noqa: F401 - re-exported
 
 
 cdef inline bint _finite_measurement(const Measurement* m) noexcept nogil:

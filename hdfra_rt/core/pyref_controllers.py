@@ -42,29 +42,10 @@ CTRL_SATURATED = 4
 CTRL_NO_REFERENCE = 8
 CTRL_NOT_ACTIVE = 16
 
-# fresh bits (mirror of io_types.pxd)
-FRESH_ENCODERS = 1
-FRESH_PRESSURES = 2
-FRESH_STRAINS = 4
-FRESH_ENC_J1 = 0x100          # per-frame bits, << joint index
-FRESH_PRES_J1 = 0x800
-FRESH_STRAIN_L3 = 0x4000
+from hdfra_rt.io_types_py import (FRESH_ENC_J1, FRESH_ENCODERS, FRESH_PRES_J1,  # noqa: E402
+                                  FRESH_PRESSURES, FRESH_STRAIN_L3, FRESH_STRAINS)
 
-DIAG_FIELDS = (
-    ("t_s", 1), ("xd", 3), ("xd_dot", 3), ("xd_ddot", 3), ("gamma_hat", 3), ("gamma_dot_hat", 3),
-    ("x3_hat", 3), ("nu", 3), ("s", 3), ("torque_ref_nm", 3), ("torque_meas_nm", 3),
-    ("d1_hat", 3), ("current_a", 3), ("modal_hat", 2), ("modal_dot_hat", 2), ("torque_sfs_nm", 3),
-)
-DIAG_SIZE = sum(n for _, n in DIAG_FIELDS)
-
-
-def diag_slices():
-    """name -> slice into the flat diagnostics vector (same layout as the compiled one)."""
-    out, i = {}, 0
-    for name, n in DIAG_FIELDS:
-        out[name] = slice(i, i + n)
-        i += n
-    return out
+from .diag import DIAG_FIELDS, DIAG_SIZE, diag_slices  # noqa: F401 - re-exported
 
 
 # ====================================================================== C header -> Python
