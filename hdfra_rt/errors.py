@@ -22,6 +22,10 @@ class ConfigError(UserError):
         self.problem = problem
         super().__init__(f"{source}: {key}: {problem}")
 
+    def __reduce__(self):
+        # picklable (worker processes of a sweep hand it back to their parent)
+        return type(self), (self.source, self.key, self.problem)
+
 
 class DeviceError(UserError):
     """A bus or device cannot be opened or used (missing interface, no permission)."""

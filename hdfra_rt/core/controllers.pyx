@@ -279,7 +279,8 @@ cdef class CompositeController(Controller):
     cdef AFTSMParams ap
     cdef AFTSMState ast[3]
     cdef double k_lin, nu_max
-    cdef double omega0, eta, xi_ref, tau_gamma, gamma_max
+    cdef double omega0, eta, xi_ref, tau_gamma
+    cdef double gamma_max[3]
     cdef BESO3 eso
     cdef double G1[9]
     cdef double nu_applied[3]
@@ -347,7 +348,8 @@ cdef class CompositeController(Controller):
         self.eta = v["beso.eta"]
         self.xi_ref = v["beso.xi_ref_rad"]
         self.tau_gamma = v["beso.tau_gamma_s"]
-        self.gamma_max = v["beso.gamma_max"]
+        for j in range(3):
+            self.gamma_max[j] = v["beso.gamma_max"][j]
         self.sfs_on = v["sfs.enabled"]
         self.sfs_gain[0] = v["sfs.mode_gain"][0]
         self.sfs_gain[1] = v["sfs.mode_gain"][1]
@@ -458,7 +460,7 @@ cdef class CompositeController(Controller):
             w[j] = -l3 * self.eso.xi[j]
             # dual bandwidth: the gain rises with the observation error, relaxes without it
             self.eso.gamma[j] += T * (self.eta * fabs(self.eso.xi[j]) / self.xi_ref - self.eso.gamma[j] / self.tau_gamma)
-            self.eso.gamma[j] = clamp(self.eso.gamma[j], 0.0, self.gamma_max)
+            self.eso.gamma[j] = clamp(self.eso.gamma[j], 0.0, self.gamma_max[j])
             self.eso.omega[j] = self.omega0 * (1.0 + self.eso.gamma[j])
         if self.eso_torque_frame:
             matvec3(self.G1, w, dtau)         # correction in torque units (previous G1)
@@ -705,7 +707,8 @@ cdef class ADRCController(CompositeController):
         self.law_kind = 1
         self.eso_torque_frame = False
         self.omega0 = v["adrc.omega0_rad_s"]
-        self.gamma_max = 0.0
+        for j in range(3):
+            self.gamma_max[j] = 0.0
         self.eta = 0.0
         self.sfs_on = False
         self.nlp.k1 = v["adrc.k1"]

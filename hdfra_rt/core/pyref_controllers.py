@@ -547,7 +547,7 @@ class PyCompositeController(PyController):
         self.eta = float(v["beso.eta"])
         self.xi_ref = float(v["beso.xi_ref_rad"])
         self.tau_gamma = float(v["beso.tau_gamma_s"])
-        self.gamma_max = float(v["beso.gamma_max"])
+        self.gamma_max = [float(g) for g in v["beso.gamma_max"]]
         self.sfs_on = bool(v["sfs.enabled"])
         self.sfs_gain = [float(x) for x in v["sfs.mode_gain"]]
         self.sfs_zeta = float(v["sfs.damping_ratio_target"])
@@ -646,7 +646,7 @@ class PyCompositeController(PyController):
             self.z2[j] = z2p - l2 * self.xi[j]
             w[j] = -l3 * self.xi[j]
             self.gamma[j] += T * (self.eta * abs(self.xi[j]) / self.xi_ref - self.gamma[j] / self.tau_gamma)
-            self.gamma[j] = R.clamp(self.gamma[j], 0.0, self.gamma_max)
+            self.gamma[j] = R.clamp(self.gamma[j], 0.0, self.gamma_max[j])
             self.omega[j] = self.omega0 * (1.0 + self.gamma[j])
         if self.eso_torque_frame:
             dtau = matvec3(self.G1, w)
@@ -848,7 +848,7 @@ class PyADRCController(PyCompositeController):
         super().__init__(cfg)
         v = cfg.values
         self.omega0 = float(v["adrc.omega0_rad_s"])
-        self.gamma_max = 0.0
+        self.gamma_max = [0.0, 0.0, 0.0]
         self.eta = 0.0
         self.sfs_on = False
         self.nls = [R.NLSEF(v["adrc.k1"], v["adrc.k2"], v["adrc.a1"], v["adrc.a2"], v["adrc.delta"], R.INF)

@@ -88,7 +88,6 @@ def test_integral_float_exponent_is_accepted(tmp_path):
     ("limits", "valve_current_max_a", "2.0", "> 0 and <= 1"),
     ("limits", "torque_capacity_fraction", "0.01", ">= 0.05 and <= 1"),
     ("schedule", "substeps", "0", ">= 1 and <= 100"),
-    ("beso", "gamma_max", "11.0", ">= 0 and <= 10"),
     ("fhs", "velocity_feedforward_weight", "1.5", ">= 0 and <= 1"),
 ])
 def test_out_of_bounds_names_key_value_and_bound(tmp_path, section, key, value, bound):
@@ -144,3 +143,15 @@ def test_malformed_and_missing_files(tmp_path):
     missing = tmp_path / "nope.toml"
     err = load_error(missing)
     assert (err.source, err.key, err.problem) == (str(missing), "(file)", "file not found")
+
+
+def test_a_per_joint_bound_names_the_offending_element(tmp_path):
+    path = write(tmp_path, "[beso]\ngamma_max = [0.5, 11.0, 0.0]\n")
+    err = load_error(path)
+    assert (err.source, err.key) == (str(path), "beso.gamma_max")
+    assert err.problem == "value 11.0 violates bound >= 0 and <= 10"
+
+
+def test_a_per_joint_value_needs_all_three_joints(tmp_path):
+    err = load_error(write(tmp_path, "[beso]\ngamma_max = 0.5\n"))
+    assert err.key == "beso.gamma_max" and "list of 3 numbers" in err.problem

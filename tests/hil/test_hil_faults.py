@@ -56,14 +56,13 @@ def test_no_fault_no_trip():
     assert res.summary["faults"] == []
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "not met yet: with 5 % of every device frame lost, CC no longer tracks (measured without the "
-    "supervisor: RMSE_ss 5.6e-4 / 2.1 / 1.5 rad; encoder frames of J2 alone lost at 5 %: 3.8e-4 / "
-    "1.8e-3 / 2.8e-3 rad; pressure or strain frames alone: unaffected); the supervisor stays quiet "
-    "(lossy mode) until the position limit trips. See docs/safety.md, 'Known gaps'."))
-def test_five_percent_random_drops_keep_tracking_without_a_trip():
-    nominal = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0)
-    lossy = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0, faults=["drop:0.05"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_five_percent_random_drops_keep_tracking_without_a_trip(seed):
+    """5 % of every device frame lost (encoders, pressures, strains, status, heartbeats),
+    three different loss patterns: no trip, and RMSE_ss within twice the lossless run's."""
+    nominal = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0, seed=seed)
+    lossy = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0, faults=["drop:0.05"],
+                     seed=seed)
     assert not lossy.summary["safety"]["tripped"], lossy.summary["safety"]["first"]
     a, b = lossy.summary["metrics"]["rmse_ss_rad"], nominal.summary["metrics"]["rmse_ss_rad"]
     assert all(x <= 2.0 * y for x, y in zip(a, b)), (a, b)
