@@ -344,6 +344,11 @@ cdef class ControllerNode:
         # state, do not stall the run on frames that will not come
         if self.t_trip >= 0 or self.quiet_substeps > 0:
             first = min(timeout_s, 0.005 + 0.05 * (self.quiet_substeps < 3))
+        elif self.k > 100:
+            # once this machine's answer time is known, a burst whose every frame was lost
+            # (a lossy bus: 5 % drops empty a one-frame substep now and then) must not cost
+            # the whole timeout: 50 x the mean answer time, at least 20 ms
+            first = min(timeout_s, max(0.02, 50.0 * self.burst_mean_s))
         self.wait_for(self.expected[self.k % self.hyper], first, True, self.burst_gap_s)
         if self.missing_frames > missing0:
             self.quiet_substeps += 1
