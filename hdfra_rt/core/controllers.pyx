@@ -33,6 +33,12 @@ from .nominal import build_nominal
 from .diag import DIAG_FIELDS, DIAG_SIZE, diag_slices  # noqa: F401 - re-exported
 
 
+cdef inline bint _joint_fresh(unsigned int mask, unsigned int group, unsigned int j1_bit, int j) noexcept nogil:
+    # joint j's sample is new: its own frame's bit, or the group bit (all frames of the
+    # group; what callers without per-frame bits set)
+    return (mask & group) != 0 or (mask & (j1_bit << j)) != 0
+
+
 cdef inline bint _finite_measurement(const Measurement* m) noexcept nogil:
     cdef int j
     for j in range(3):
@@ -494,7 +500,7 @@ cdef class CompositeController(Controller):
             for j in range(3):
                 self.x3_hat[j] = self.eso.ztau[j]
         for j in range(3):
-            fresh = (m.fresh_mask & FRESH_ENCODERS) != 0 or (m.fresh_mask & (FRESH_ENC_J1 << j)) != 0
+            fresh = _joint_fresh(m.fresh_mask, FRESH_ENCODERS, FRESH_ENC_J1, j)
             e = self.diag.xd[j] - (m.joint_pos_rad[j] if fresh else self.eso.z1[j])
             edot = self.diag.xd_dot[j] - self.eso.z2[j]
             if self.law_kind == 0:
@@ -627,7 +633,7 @@ cdef class CompositeController(Controller):
             self.i_sum[j] += self.last_current[j]
             self.i_count[j] += 1
         for j in range(3):
-            fresh_p = (m.fresh_mask & FRESH_PRESSURES) != 0 or (m.fresh_mask & (FRESH_PRES_J1 << j)) != 0
+            fresh_p = _joint_fresh(m.fresh_mask, FRESH_PRESSURES, FRESH_PRES_J1, j)
             scale = self.nom.act[j].torque_scale_nm
             vel = ((1.0 - self.vel_ref_weight) * (self.eso.z2[j] + dte * (self.nu_applied[j] + self.x3_hat[j]))
                    + self.vel_ref_weight * (self.diag.xd_dot[j] + dt * self.diag.xd_ddot[j]))
@@ -674,7 +680,7 @@ cdef class CompositeController(Controller):
         # bus schedule; every substep if the encoders are sampled that fast); a joint whose
         # frame is missing is predicted, the others corrected
         for j in range(3):
-            fresh[j] = (m.fresh_mask & FRESH_ENCODERS) != 0 or (m.fresh_mask & (FRESH_ENC_J1 << j)) != 0
+            fresh[j] = _joint_fresh(m.fresh_mask, FRESH_ENCODERS, FRESH_ENC_J1, j)
             any_fresh |= fresh[j]
         if any_fresh and self.diag.t_s > self.t_enc:
             self._beso_update(m.joint_pos_rad, fresh, self.diag.t_s - self.t_enc)

@@ -48,6 +48,11 @@ from hdfra_rt.io_types_py import (FRESH_ENC_J1, FRESH_ENCODERS, FRESH_PRES_J1,  
 from .diag import DIAG_FIELDS, DIAG_SIZE, diag_slices  # noqa: F401 - re-exported
 
 
+def _joint_fresh(mask, group, j1_bit, j):
+    """Joint j's sample is new: its own frame's bit, or the group bit."""
+    return (mask & group) != 0 or (mask & (j1_bit << j)) != 0
+
+
 # ====================================================================== C header -> Python
 _HERE = Path(__file__).resolve().parent
 _FUNC_RE = re.compile(r"static\s+inline\s+void\s+(\w+)\s*\(([^)]*)\)\s*\{(.*?)\n\}", re.S)
@@ -672,7 +677,7 @@ class PyCompositeController(PyController):
                 self.x3_hat[j] = self.ztau[j]
         nu = [0.0] * 3
         for j in range(3):
-            fresh = (m.fresh & FRESH_ENCODERS) != 0 or (m.fresh & (FRESH_ENC_J1 << j)) != 0
+            fresh = _joint_fresh(m.fresh, FRESH_ENCODERS, FRESH_ENC_J1, j)
             e = d.xd[j] - (m.pos[j] if fresh else self.z1[j])
             edot = d.xd_dot[j] - self.z2[j]
             if self.law_kind == 0:
@@ -783,7 +788,7 @@ class PyCompositeController(PyController):
             self.i_count[j] += 1
         w = self.vel_ref_weight
         for j in range(3):
-            fresh_p = (m.fresh & FRESH_PRESSURES) != 0 or (m.fresh & (FRESH_PRES_J1 << j)) != 0
+            fresh_p = _joint_fresh(m.fresh, FRESH_PRESSURES, FRESH_PRES_J1, j)
             scale = self.nom.act[j].torque_scale_nm
             vel = ((1.0 - w) * (self.z2[j] + dte * (self.nu_applied[j] + self.x3_hat[j]))
                    + w * (d.xd_dot[j] + dt * d.xd_ddot[j]))
@@ -823,7 +828,7 @@ class PyCompositeController(PyController):
         status = CTRL_OK
         d = self.diag
         j_in_cycle = self.k_sub % self._substeps
-        fresh = [(m.fresh & FRESH_ENCODERS) != 0 or (m.fresh & (FRESH_ENC_J1 << j)) != 0 for j in range(3)]
+        fresh = [_joint_fresh(m.fresh, FRESH_ENCODERS, FRESH_ENC_J1, j) for j in range(3)]
         if any(fresh) and d.t_s > self.t_enc:
             self._beso_update(m.pos, fresh, d.t_s - self.t_enc)
             self.t_enc = d.t_s
