@@ -24,6 +24,7 @@ ctypedef struct Diagnostics:
     double gamma_hat[3]          # observer position / velocity
     double gamma_dot_hat[3]
     double x3_hat[3]             # SRS lumped disturbance estimate (rad/s^2)
+    double x3_law[3]             # the part of it the SRS law compensates (rad/s^2)
     double nu[3]                 # virtual acceleration applied (rad/s^2)
     double s[3]                  # sliding variable
     double torque_ref_nm[3]

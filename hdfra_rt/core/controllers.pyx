@@ -11,7 +11,7 @@ One interface for all three (the `Controller` base class):
 The hot path (`substep`) is `noexcept nogil`, touches no Python object and returns a
 status bit set (CtrlStatus). Equations and design choices: docs/control.md.
 """
-from libc.math cimport fabs, sqrt, isfinite, floor, copysign, INFINITY
+from libc.math cimport fabs, sqrt, exp, isfinite, floor, copysign, INFINITY
 from libc.string cimport memset, memcpy
 import numpy as np
 cimport numpy as cnp
@@ -324,6 +324,17 @@ cdef class CompositeController(Controller):
     cdef NLSEFParams nlp
     cdef NLSEFState nls[3]
     cdef double vel_ref_weight     # 1: flow feed-forward from the TD velocity, 0: from the estimate
+    # torque-aided BESO: the measured actuator torque drives the observer's prediction, so
+    # the ESO estimates only what the torque does not explain (slow); the torque loop's
+    # deficit tau_meas - tau_ref is measured every substep and added to the estimate
+    cdef bint torque_aided         # any joint's weight above 0
+    cdef double torque_weight[3]   # per joint: 1 = measured torque drives the prediction, 0 = reference
+    cdef double deficit_a          # per-substep pole exp(-omega h) of the deficit low-pass
+    cdef double dtau[3]            # measured torque minus the SRS torque reference (N m)
+    cdef double dtau_v[3]          # its integral since the last observer update (N m s)
+    cdef double dtau_p[3]          # its double integral (N m s^2)
+    cdef double dflt[9]            # triple low-pass of dtau, 3 stages per joint (N m)
+    cdef double x3_law[3]          # the disturbance the SRS law compensates (rad/s^2)
 
     def __init__(self, cfg):
         super().__init__(cfg)
@@ -383,6 +394,11 @@ cdef class CompositeController(Controller):
         self.use_smo_state = v["fhs.use_observer_state"]
         self.law_kind = 0
         self.eso_torque_frame = True
+        self.torque_aided = False
+        for j in range(3):
+            self.torque_weight[j] = v["beso.measured_torque_weight"][j]
+            self.torque_aided |= self.torque_weight[j] > 0.0
+        self.deficit_a = exp(-v["beso.deficit_omega_rad_s"] * self.sch.substep_s)
 
     cdef void _seed(self, const Measurement* m) noexcept nogil:
         cdef int j
@@ -403,6 +419,12 @@ cdef class CompositeController(Controller):
             self.nu_applied[j] = 0.0
             self.x3_hat[j] = 0.0
             self.tau_ref_dot[j] = 0.0
+            self.dtau[j] = 0.0
+            self.dtau_v[j] = 0.0
+            self.dtau_p[j] = 0.0
+            self.dflt[3 * j] = 0.0
+            self.dflt[3 * j + 1] = 0.0
+            self.dflt[3 * j + 2] = 0.0
             aftsm_reset(&self.ast[j])
             ismc_reset(&self.ism[j])
             self.i_sum[j] = 0.0
@@ -426,6 +448,8 @@ cdef class CompositeController(Controller):
         else:
             for j in range(3):
                 self.x3_hat[j] = self.eso.ztau[j]
+        for j in range(3):
+            self.x3_law[j] = self.x3_hat[j]
         for j in range(2):
             leso3_seed(&self.mst[j], 0.0, 0.0, 0.0)
         self._modal_from_strain(m)
@@ -452,10 +476,22 @@ cdef class CompositeController(Controller):
         cdef double acc, z1p, z2p, l1, l2, l3
         cdef double w[3]
         cdef double dtau[3]
+        cdef double dp[3]
+        cdef double dv[3]
+        for j in range(3):
+            dp[j] = 0.0
+            dv[j] = 0.0
+        if self.torque_aided:
+            # what the measured torque did beyond the reference since the last update
+            solve3(self.G1, self.dtau_p, dp)
+            solve3(self.G1, self.dtau_v, dv)
+            for j in range(3):
+                self.dtau_p[j] = 0.0
+                self.dtau_v[j] = 0.0
         for j in range(3):
             acc = self.nu_applied[j] + self.x3_hat[j]
-            z1p = self.eso.z1[j] + T * self.eso.z2[j] + 0.5 * T * T * acc
-            z2p = self.eso.z2[j] + T * acc
+            z1p = self.eso.z1[j] + T * self.eso.z2[j] + 0.5 * T * T * acc + dp[j]
+            z2p = self.eso.z2[j] + T * acc + dv[j]
             if fresh[j]:
                 self.eso.xi[j] = z1p - y[j]
             else:
@@ -486,6 +522,7 @@ cdef class CompositeController(Controller):
         cdef double nu[3]
         cdef double tau[3]
         cdef double tmp[3]
+        cdef double dacc[3]
         cdef double cap, e, edot, nuj
         cdef int j, status = CTRL_OK
         cdef HydCoeffs hc
@@ -499,18 +536,29 @@ cdef class CompositeController(Controller):
         else:
             for j in range(3):
                 self.x3_hat[j] = self.eso.ztau[j]
+        if self.torque_aided:
+            # the law compensates the torque loop's deficit on the slow time scale only:
+            # at once, it closes an integral loop around the torque loop (measured: diverges)
+            for j in range(3):
+                tmp[j] = self.dflt[3 * j + 2]
+            solve3(self.G1, tmp, dacc)
+            for j in range(3):
+                self.x3_law[j] = self.x3_hat[j] + dacc[j]
+        else:
+            for j in range(3):
+                self.x3_law[j] = self.x3_hat[j]
         for j in range(3):
             fresh = _joint_fresh(m.fresh_mask, FRESH_ENCODERS, FRESH_ENC_J1, j)
             e = self.diag.xd[j] - (m.joint_pos_rad[j] if fresh else self.eso.z1[j])
             edot = self.diag.xd_dot[j] - self.eso.z2[j]
             if self.law_kind == 0:
-                aftsm_step(&self.ap, &self.ast[j], e, edot, self.diag.xd_ddot[j], self.x3_hat[j])
+                aftsm_step(&self.ap, &self.ast[j], e, edot, self.diag.xd_ddot[j], self.x3_law[j])
                 nuj = self.ast[j].nu + self.k_lin * self.ast[j].s
                 self.diag.s[j] = self.ast[j].s
             else:
                 # Han's NLSEF on (e, e') plus the reference acceleration, minus x3
                 nlsef_step(&self.nlp, &self.nls[j], e, edot)
-                nuj = self.diag.xd_ddot[j] + self.nls[j].u0 - self.x3_hat[j]
+                nuj = self.diag.xd_ddot[j] + self.nls[j].u0 - self.x3_law[j]
                 self.diag.s[j] = 0.0
             nu[j] = clamp(nuj, -self.nu_max, self.nu_max)
         matvec3(self.G1, nu, tau)
@@ -537,6 +585,7 @@ cdef class CompositeController(Controller):
             self.tau_ref[j] = tau[j]
             self.diag.nu[j] = self.nu_applied[j]
             self.diag.x3_hat[j] = self.x3_hat[j]
+            self.diag.x3_law[j] = self.x3_law[j]
             self.diag.gamma_hat[j] = self.eso.z1[j]
             self.diag.gamma_dot_hat[j] = self.eso.z2[j]
         self._coupling_update()
@@ -622,7 +671,9 @@ cdef class CompositeController(Controller):
     # ---------------------------------------------------------------- FHS (fast)
     cdef int _fhs_step(self, const Measurement* m, Command* out) noexcept nogil:
         cdef int j, status = CTRL_OK
-        cdef double scale, dt, dte, vel, x_now, xref, xref_dot, known, hold, i_avg
+        cdef double scale, dt, dte, vel, x_now, xref, xref_dot, known, hold, i_avg, a
+        cdef double dv[3]
+        cdef double dacc[3]
         cdef HydCoeffs hc
         cdef ISMCState trial
         cdef bint fresh_p
@@ -632,13 +683,26 @@ cdef class CompositeController(Controller):
         for j in range(3):
             self.i_sum[j] += self.last_current[j]
             self.i_count[j] += 1
+            dv[j] = 0.0
+        if self.torque_aided:
+            solve3(self.G1, self.dtau_v, dv)
         for j in range(3):
             fresh_p = _joint_fresh(m.fresh_mask, FRESH_PRESSURES, FRESH_PRES_J1, j)
             scale = self.nom.act[j].torque_scale_nm
-            vel = ((1.0 - self.vel_ref_weight) * (self.eso.z2[j] + dte * (self.nu_applied[j] + self.x3_hat[j]))
+            vel = ((1.0 - self.vel_ref_weight) * (self.eso.z2[j] + dte * (self.nu_applied[j] + self.x3_hat[j]) + dv[j])
                    + self.vel_ref_weight * (self.diag.xd_dot[j] + dt * self.diag.xd_ddot[j]))
             hyd_coeffs(&self.nom, j, self.eso.z1[j] + dte * self.eso.z2[j], m.p_a_pa[j], m.p_b_pa[j], &hc)
             self.diag.torque_meas_nm[j] = hc.torque_nm
+            if self.torque_aided:
+                # the deficit acts over this substep: integrate it for the observer
+                if fresh_p:                   # a stale sample holds the last deficit
+                    self.dtau[j] = self.torque_weight[j] * (hc.torque_nm - self.tau_ref[j])
+                self.dtau_p[j] += h * self.dtau_v[j] + 0.5 * h * h * self.dtau[j]
+                self.dtau_v[j] += h * self.dtau[j]
+                a = self.deficit_a
+                self.dflt[3 * j] = a * self.dflt[3 * j] + (1.0 - a) * self.dtau[j]
+                self.dflt[3 * j + 1] = a * self.dflt[3 * j + 1] + (1.0 - a) * self.dflt[3 * j]
+                self.dflt[3 * j + 2] = a * self.dflt[3 * j + 2] + (1.0 - a) * self.dflt[3 * j + 1]
             known = -hc.B * vel / scale
             self.smop.A = hc.A
             if fresh_p:
@@ -669,6 +733,11 @@ cdef class CompositeController(Controller):
             out.valve_current_a[j] = trial.u
             self.diag.torque_ref_nm[j] = xref * scale
             self.diag.d1_hat[j] = self.smo[j].dh
+        if self.torque_aided:
+            # the lumped disturbance now: the ESO's slow part plus the measured deficit
+            solve3(self.G1, self.dtau, dacc)
+            for j in range(3):
+                self.diag.x3_hat[j] = self.x3_hat[j] + dacc[j]
         return status
 
     cdef int _law(self, const Measurement* m, Command* out) noexcept nogil:
@@ -712,6 +781,7 @@ cdef class ADRCController(CompositeController):
         v = cfg.values
         self.law_kind = 1
         self.eso_torque_frame = False
+        self.torque_aided = False
         self.omega0 = v["adrc.omega0_rad_s"]
         for j in range(3):
             self.gamma_max[j] = 0.0

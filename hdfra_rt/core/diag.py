@@ -3,7 +3,7 @@ by field): one definition for the compiled controllers and their pure-Python twi
 
 DIAG_FIELDS = (
     ("t_s", 1), ("xd", 3), ("xd_dot", 3), ("xd_ddot", 3), ("gamma_hat", 3), ("gamma_dot_hat", 3),
-    ("x3_hat", 3), ("nu", 3), ("s", 3), ("torque_ref_nm", 3), ("torque_meas_nm", 3),
+    ("x3_hat", 3), ("x3_law", 3), ("nu", 3), ("s", 3), ("torque_ref_nm", 3), ("torque_meas_nm", 3),
     ("d1_hat", 3), ("current_a", 3), ("modal_hat", 2), ("modal_dot_hat", 2), ("torque_sfs_nm", 3),
 )
 DIAG_SIZE = sum(n for _, n in DIAG_FIELDS)

@@ -568,6 +568,9 @@ class PyCompositeController(PyController):
                            -self.i_max, self.i_max) for j in range(3)]
         self.vel_ref_weight = float(v["fhs.velocity_feedforward_weight"])
         self.use_smo_state = bool(v["fhs.use_observer_state"])
+        self.torque_weight = [float(x) for x in v["beso.measured_torque_weight"]]
+        self.torque_aided = any(x > 0.0 for x in self.torque_weight)
+        self.deficit_a = math.exp(-v["beso.deficit_omega_rad_s"] * self._substep_s)
         self.nls = None
         # state (zero like a fresh cdef object)
         self.z1 = [0.0] * 3
@@ -579,6 +582,11 @@ class PyCompositeController(PyController):
         self.G1 = [0.0] * 9
         self.nu_applied = [0.0] * 3
         self.x3_hat = [0.0] * 3
+        self.x3_law = [0.0] * 3
+        self.dtau = [0.0] * 3
+        self.dtau_v = [0.0] * 3
+        self.dtau_p = [0.0] * 3
+        self.dflt = [0.0] * 9
         self.tau_ref = [0.0] * 3
         self.tau_ref_dot = [0.0] * 3
         self.N3 = [0.0] * 6
@@ -601,6 +609,8 @@ class PyCompositeController(PyController):
             self.nu_applied[j] = 0.0
             self.x3_hat[j] = 0.0
             self.tau_ref_dot[j] = 0.0
+            self.dtau[j] = self.dtau_v[j] = self.dtau_p[j] = 0.0
+            self.dflt[3 * j] = self.dflt[3 * j + 1] = self.dflt[3 * j + 2] = 0.0
             self.ast[j].reset()
             self.ism[j].reset()
             self.i_sum[j] = 0.0
@@ -620,6 +630,7 @@ class PyCompositeController(PyController):
             solve3(self.G1, mismatch, self.ztau)
             for j in range(3):
                 self.x3_hat[j] = self.ztau[j]
+        self.x3_law = list(self.x3_hat)
         for j in range(2):
             self.mst[j].seed(0.0, 0.0, 0.0)
         self._modal_from_strain(m)
@@ -641,10 +652,17 @@ class PyCompositeController(PyController):
     # ---------------------------------------------------------------- SRS (major cycle)
     def _beso_update(self, y, fresh, T):
         w = [0.0] * 3
+        dp = [0.0] * 3
+        dv = [0.0] * 3
+        if self.torque_aided:
+            solve3(self.G1, self.dtau_p, dp)
+            solve3(self.G1, self.dtau_v, dv)
+            self.dtau_p = [0.0] * 3
+            self.dtau_v = [0.0] * 3
         for j in range(3):
             acc = self.nu_applied[j] + self.x3_hat[j]
-            z1p = self.z1[j] + T * self.z2[j] + 0.5 * T * T * acc
-            z2p = self.z2[j] + T * acc
+            z1p = self.z1[j] + T * self.z2[j] + 0.5 * T * T * acc + dp[j]
+            z2p = self.z2[j] + T * acc + dv[j]
             self.xi[j] = z1p - y[j] if fresh[j] else 0.0
             l1, l2, l3 = R.eso3_gains(self.omega[j], T)
             self.z1[j] = z1p - l1 * self.xi[j]
@@ -675,6 +693,12 @@ class PyCompositeController(PyController):
         else:
             for j in range(3):
                 self.x3_hat[j] = self.ztau[j]
+        if self.torque_aided:
+            dacc = [0.0] * 3
+            solve3(self.G1, [self.dflt[3 * j + 2] for j in range(3)], dacc)
+            self.x3_law = [self.x3_hat[j] + dacc[j] for j in range(3)]
+        else:
+            self.x3_law = list(self.x3_hat)
         nu = [0.0] * 3
         for j in range(3):
             fresh = _joint_fresh(m.fresh, FRESH_ENCODERS, FRESH_ENC_J1, j)
@@ -682,13 +706,13 @@ class PyCompositeController(PyController):
             edot = d.xd_dot[j] - self.z2[j]
             if self.law_kind == 0:
                 a = self.ast[j]
-                a.step(e, edot, d.xd_ddot[j], self.x3_hat[j])
+                a.step(e, edot, d.xd_ddot[j], self.x3_law[j])
                 nuj = a.nu + self.k_lin * a.s
                 d.s[j] = a.s
             else:
                 n = self.nls[j]
                 n.step(e, edot)
-                nuj = d.xd_ddot[j] + n.u0 - self.x3_hat[j]
+                nuj = d.xd_ddot[j] + n.u0 - self.x3_law[j]
                 d.s[j] = 0.0
             nu[j] = R.clamp(nuj, -self.nu_max, self.nu_max)
         tau = matvec3(self.G1, nu)
@@ -713,6 +737,7 @@ class PyCompositeController(PyController):
             self.tau_ref[j] = tau[j]
             d.nu[j] = self.nu_applied[j]
             d.x3_hat[j] = self.x3_hat[j]
+            d.x3_law[j] = self.x3_law[j]
             d.gamma_hat[j] = self.z1[j]
             d.gamma_dot_hat[j] = self.z2[j]
         self._coupling_update()
@@ -787,14 +812,27 @@ class PyCompositeController(PyController):
             self.i_sum[j] += self.last_current[j]
             self.i_count[j] += 1
         w = self.vel_ref_weight
+        dv = [0.0] * 3
+        if self.torque_aided:
+            solve3(self.G1, self.dtau_v, dv)
         for j in range(3):
             fresh_p = _joint_fresh(m.fresh, FRESH_PRESSURES, FRESH_PRES_J1, j)
             scale = self.nom.act[j].torque_scale_nm
-            vel = ((1.0 - w) * (self.z2[j] + dte * (self.nu_applied[j] + self.x3_hat[j]))
+            vel = ((1.0 - w) * (self.z2[j] + dte * (self.nu_applied[j] + self.x3_hat[j]) + dv[j])
                    + w * (d.xd_dot[j] + dt * d.xd_ddot[j]))
             _, A, B, C_pos, C_neg, torque = hyd_coeffs(self.nom, j, self.z1[j] + dte * self.z2[j],
                                                        m.pa[j], m.pb[j])
             d.torque_meas_nm[j] = torque
+            if self.torque_aided:
+                if fresh_p:
+                    self.dtau[j] = self.torque_weight[j] * (torque - self.tau_ref[j])
+                self.dtau_p[j] += h * self.dtau_v[j] + 0.5 * h * h * self.dtau[j]
+                self.dtau_v[j] += h * self.dtau[j]
+                a = self.deficit_a
+                f = self.dflt
+                f[3 * j] = a * f[3 * j] + (1.0 - a) * self.dtau[j]
+                f[3 * j + 1] = a * f[3 * j + 1] + (1.0 - a) * f[3 * j]
+                f[3 * j + 2] = a * f[3 * j + 2] + (1.0 - a) * f[3 * j + 1]
             known = -B * vel / scale
             smo = self.smo[j]
             smo.A = A
@@ -822,6 +860,11 @@ class PyCompositeController(PyController):
             out[j] = ism.u
             d.torque_ref_nm[j] = xref * scale
             d.d1_hat[j] = smo.dh
+        if self.torque_aided:
+            dacc = [0.0] * 3
+            solve3(self.G1, self.dtau, dacc)
+            for j in range(3):
+                d.x3_hat[j] = self.x3_hat[j] + dacc[j]
         return status
 
     def _law(self, m, out):
@@ -856,6 +899,7 @@ class PyADRCController(PyCompositeController):
         self.gamma_max = [0.0, 0.0, 0.0]
         self.eta = 0.0
         self.sfs_on = False
+        self.torque_aided = False
         self.nls = [R.NLSEF(v["adrc.k1"], v["adrc.k2"], v["adrc.a1"], v["adrc.a2"], v["adrc.delta"], R.INF)
                     for _ in range(3)]
 

@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, example, given, settings, strategies as st
 
 from hdfra_rt.can.codec import (REASONS, RX_BAD_CRC, RX_COUNTER_JUMP, RX_OK, RX_OUT_OF_RANGE,
                                 RX_REPEATED_COUNTER, RX_UNKNOWN_ID, RX_WRONG_DLC, Codec,
                                 ControllerCodec, MeasurementBuffer)
-from hdfra_rt.can.dbc import load_dbc
+from hdfra_rt.can.dbc import CRC_SIGNAL, load_dbc
 from hdfra_rt.can.e2e import protect
 
 DB = load_dbc()
@@ -159,15 +159,20 @@ def test_fuzz_random_bytes_never_crash_the_decoder(frame_id, data):
     if not 0 <= frame_id <= 0x7FF:
         assert d.status == s == RX_UNKNOWN_ID
     if d.status == RX_OK:
-        # an accepted frame is a valid encoding: re-encoding its values reproduces it
+        # an accepted frame is a valid encoding: re-encoding its values reproduces every
+        # signal bit but the CRC's (the CRC also covers the unused bits, which the sender
+        # may set and the encoder writes as 0), and the re-encoded frame is accepted too
         info = gen.info(frame_id)
         again = gen.encode(info.name, d.values, counter=d.counter)
         m = DB.get_message_by_frame_id(frame_id)
         used = 0
         for sig in m.signals:
-            used |= ((1 << sig.length) - 1) << sig.start
+            if sig.name != CRC_SIGNAL:
+                used |= ((1 << sig.length) - 1) << sig.start
         mask = used.to_bytes(8, "little")[: len(data)]
         assert bytes(a & b for a, b in zip(again, mask)) == bytes(a & b for a, b in zip(data, mask))
+        d2 = Codec(DB).decode(frame_id, again)        # a fresh receiver: the counter is new
+        assert d2.status == RX_OK and d2.values == d.values
         for v in d.values.values():
             assert math.isfinite(v)
 

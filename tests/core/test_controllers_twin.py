@@ -24,7 +24,7 @@ from hdfra_rt.core import pyref_controllers as P
 from hdfra_rt.core.nominal import NominalView
 
 RTOL = 1e-9
-KEY_DIAG = ("xd", "xd_dot", "xd_ddot", "gamma_hat", "gamma_dot_hat", "x3_hat", "nu", "s", "torque_ref_nm",
+KEY_DIAG = ("xd", "xd_dot", "xd_ddot", "gamma_hat", "gamma_dot_hat", "x3_hat", "x3_law", "nu", "s", "torque_ref_nm",
             "torque_meas_nm", "d1_hat", "current_a", "modal_hat", "modal_dot_hat", "torque_sfs_nm", "t_s")
 
 
@@ -144,6 +144,9 @@ CASES = {
                                       "fhs.velocity_feedforward_weight": 0.5}, {}),
     # encoders every substep (the observer runs at 1 ms) / every third major cycle (the
     # observer predicts without a sample at the cycles in between)
+    # the observer's prediction from the measured torque on every joint / on none
+    "cc-measured-torque-all-joints": ("cc", {"beso.measured_torque_weight": [1.0, 1.0, 0.5]}, {}),
+    "cc-reference-torque": ("cc", {"beso.measured_torque_weight": [0.0, 0.0, 0.0]}, {}),
     "cc-encoders-every-substep": ("cc", {}, {"encoder_every": 1, "encoder_phase": 0}),
     "cc-encoder-missing": ("cc", {}, {"encoder_every": 30}),
     "adrc": ("adrc", {}, {}),

@@ -6,16 +6,19 @@ per joint, with e = xd - gamma and e' = xd' - gamma' against the TD reference,
 
     s  = e + alpha sig(e)^(a/b) + beta sig(e')^(p/q)
     nu = nu_eq + R(s, e') + k_lin s,
-    nu_eq = xd'' - x3_hat + (q/(beta p)) sig(e')^(2 - p/q) (1 + alpha (a/b) |e|^(a/b - 1)),
+    nu_eq = xd'' - x3_law + (q/(beta p)) sig(e')^(2 - p/q) (1 + alpha (a/b) |e|^(a/b - 1)),
     R = k1 |s|^alpha0 sgn(s) + k2 tanh(c|e'|) tanh(s/phi) + k3 |e'|^beta0 s,
 
 and the joint moves as gamma'' = nu + x3 (x3: the lumped disturbance, by definition the
 true acceleration minus the applied virtual acceleration; the harness records it as
-x3_true). Differentiating s and substituting (the nu_eq term cancels e'(1 + ...)):
+x3_true). x3_law is what the law compensates of it: the observer's slow part plus the
+torque loop's measured deficit through a low-pass (docs/control.md, point 3; the
+diagnostics' x3_law). Differentiating s and substituting (the nu_eq term cancels
+e'(1 + ...)):
 
-    s' = -g(e') (R(s, e') + k_lin s + x3 - x3_hat),   g(e') = beta (p/q) |e'|^(p/q - 1) >= 0
+    s' = -g(e') (R(s, e') + k_lin s + x3 - x3_law),   g(e') = beta (p/q) |e'|^(p/q - 1) >= 0
 
-so V' = s s' = -g s (R + k_lin s + z~) with z~ = x3 - x3_hat. Every term of R has the
+so V' = s s' = -g s (R + k_lin s + z~) with z~ = x3 - x3_law. Every term of R has the
 sign of s, hence V' < 0 as soon as k1 |s|^alpha0 + k_lin |s| > |z~| (dropping the k2
 and k3 terms, which only help). The paper's bound |s| <= (z~max/k1)^(1/alpha0) is this
 with k_lin = 0; with the lead's linear term the bound is the s* solving
@@ -24,7 +27,7 @@ terms and z~, so it cancels from the bound: z~max is taken in acceleration units
 (rad/s^2), unscaled, exactly as in the paper's eq. (51).
 
 The discrete check (the SRS law runs once per major cycle T = 10 ms): at every major
-cycle k where |s_k| > s*(z~_k), with z~_k = max |x3_true - x3_hat_k| over the substeps
+cycle k where |s_k| > s*(z~_k), with z~_k = max |x3_true - x3_law_k| over the substeps
 of that cycle (the estimation error that acts until the next law update), |s_{k+1}| <
 |s_k|. Cycles where a clip was active (CTRL_SATURATED in the cycle: nu or the torque
 reference clipped, so nu_applied != nu of the law and the cancellation above fails) are
@@ -42,17 +45,18 @@ The loop is hil.recording.record_closed_loop: hil.closed_loop.run_direct's loop
 Measured (paper trajectory, nominal scenario, 6 s, direct loop on the real plant; pytest
 -s prints the figures):
   * true s, per-cycle bound (and outside the sampled law's quasi-sliding band
-    (k1 T)^(1/(1-alpha0)) = 1.7e-4 rad): outside at 49 cycles (joints 1/2/3: 34/7/8), |s|
-    decreased at the next cycle in 46 of them: 93.9 % -- asserted >= 90 % with at least
-    30 cycles checked (packaged configuration, k1 = 1.3);
-  * true s, the theorem's literal global bound (z~max = the run's worst |x3_true - x3_hat|
-    outside the clipped cycles = 14/114/190 rad/s^2, from the substep-level flexible-mode
-    and torque-loop content of x3_true): s* = 0.063/0.50/0.84, never exceeded (|s| is
-    ~1e-4..1e-3): the literal statement holds, but vacuously;
-  * the controller's 'diag s' with the per-cycle bound: outside at 61 cycles, decreased
-    at 46 (75 %): its cycle-to-cycle change is dominated by the observer's velocity error
-    (rms |diag s - true s| is comparable to rms |s| on joints 2 and 3), so that quantity is
-    not the theorem's s. Reported, not asserted.
+    (k1 T)^(1/(1-alpha0)) = 1.7e-4 rad): outside at 121 cycles (joints 1/2/3: 18/39/64),
+    |s| decreased at the next cycle in 116 of them: 95.9 % -- asserted >= 90 % with at
+    least 30 cycles checked (packaged configuration, k1 = 1.3, k_lin = 350). Before the
+    observer took the measured torque (x3_law was the lagging lumped estimate) it was
+    29 of 35, 82.9 %: one J1 episode at t = 4.26-4.35 s grew while the estimate lagged;
+  * true s, the theorem's literal global bound (z~max = the run's worst |x3_true - x3_law|
+    outside the clipped cycles = 5.2/34/54 rad/s^2, from the substep-level flexible-mode
+    and torque-loop content of x3_true): s* = 0.014/0.095/0.154, exceeded at one cycle
+    (|s| is ~1e-4..1e-3), where it decreased;
+  * the controller's 'diag s' with the per-cycle bound: outside at 107 cycles, decreased
+    at 102 (95 %). It uses the observer's velocity in place of the true one, so it is not
+    the theorem's s. Reported, not asserted.
 test_idealised_double_integrator shows the statement without estimation noise, timing or
 flexibility: the same AFTSM law (pyref) + linear term on a double integrator with a
 bounded disturbance and a bounded, known estimation error (100 % of the steps outside the
@@ -133,17 +137,13 @@ def run():
 
 def _cycle_quantities(cfg, rec, majors):
     sl, d, m = diag_slices(), rec["diag"], cfg.substeps
-    ztilde = np.array([np.max(np.abs(rec["x3_true"][k:k + m] - d[k, sl["x3_hat"]]), axis=0) for k in majors])
+    ztilde = np.array([np.max(np.abs(rec["x3_true"][k:k + m] - d[k, sl["x3_law"]]), axis=0) for k in majors])
     sat = np.array([bool(np.bitwise_or.reduce(rec["status"][k:k + m + 1]) & CTRL_SATURATED) for k in majors])
     e = d[majors][:, sl["xd"]] - rec["q_true"][majors, :3]
     edot = d[majors][:, sl["xd_dot"]] - rec["qd_true"][majors, :3]
     return ztilde, sat, surface(cfg.values, e, edot)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "not met since k_lin = 350 (docs/control.md): 29 of 35 cycles outside the per-cycle bound "
-    "decrease (82.9 %, bar 90 %); the misses are one J1 episode at t = 4.26-4.35 s with |s| "
-    "5-23 % above the bound, growing 1-5 % per cycle (at k_lin = 225 it was 93.9 %)"))
 def test_real_plant(run):
     cfg, rec, majors = run
     v = cfg.values
