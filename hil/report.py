@@ -158,18 +158,23 @@ def plot_results(results: dict, out_dir: str) -> list[str]:
 
             r = runs["cc"]
             sl = diag_slices()
-            est = r.diag[:, sl["x3_hat"]]
             dt = r.t[1] - r.t[0]
+            # both in the band the ratio compares (the raw truth and the raw estimate
+            # carry the 49 Hz bending and the torque loop's ringing)
+            est_lp = lowpass(r.diag[:, sl["x3_hat"]], dt, 5.0)
+            law = r.diag[:, sl["x3_law"]]
             tru_lp = lowpass(r.x3_true, dt, 5.0)
             fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
             for j in range(3):
-                axes[j].plot(r.t, tru_lp[:, j], "k", lw=1.0, label="truth (5 Hz band)")
-                axes[j].plot(r.t, est[:, j], color="tab:red", lw=0.8, label="BESO estimate")
+                axes[j].plot(r.t, tru_lp[:, j], "k", lw=1.0, label="truth")
+                axes[j].plot(r.t, est_lp[:, j], color="tab:red", lw=0.8, label="BESO estimate")
+                axes[j].plot(r.t, law[:, j], color="tab:blue", lw=0.6, alpha=0.6,
+                             label="compensated by the SRS law (unfiltered)")
                 axes[j].set_ylabel(f"x3,{j + 1} (rad/s^2)")
-                axes[j].set_ylim(*_robust_limits([tru_lp[:, j], est[:, j]], r.t))
+                axes[j].set_ylim(*_robust_limits([tru_lp[:, j], est_lp[:, j]], r.t))
             axes[0].legend(fontsize=8)
             axes[2].set_xlabel("t (s)")
-            fig.suptitle(f"SRS lumped disturbance: estimate vs truth, {scen}")
+            fig.suptitle(f"SRS lumped disturbance: estimate vs truth (both in the 5 Hz band), {scen}")
             fig.tight_layout()
             path = os.path.join(out_dir, f"observer_{scen}.png")
             fig.savefig(path, dpi=110)
