@@ -37,8 +37,9 @@ def N(key, default, unit="", doc="", hi=None):
     return F(key, default, unit, doc, lo=0.0, hi=hi)
 
 
-def V(key, default, n, unit="", doc=""):
-    return Field(key, "floats", tuple(default), unit, doc, length=n)
+def V(key, default, n, unit="", doc="", lo=None, hi=None):
+    """A list of n floats (per joint, per mode), each element within [lo, hi] if given."""
+    return Field(key, "floats", tuple(default), unit, doc, lo=lo, hi=hi, length=n)
 
 
 FIELDS = [
@@ -67,10 +68,10 @@ FIELDS = [
     N("beso.eta", 0.7, "1/s", "bandwidth adaptation rate"),
     P("beso.xi_ref_rad", 1.4e-6, "rad", "adaptation error scale"),
     P("beso.tau_gamma_s", 0.05, "s", "adaptive gain relaxation"),
-    Field("beso.gamma_max", "floats", (0.6, 0.0, 0.0), "1", "adaptive gain bound per joint", lo=0.0, hi=10.0, length=3),
-    Field("beso.measured_torque_weight", "floats", (0.0, 1.0, 1.0), "1",
-          "per joint: 1 = the measured actuator torque drives the observer's prediction, 0 = the reference",
-          lo=0.0, hi=1.0, length=3),
+    V("beso.gamma_max", (0.6, 0.0, 0.0), 3, "1", "adaptive gain bound per joint", lo=0.0, hi=10.0),
+    V("beso.measured_torque_weight", (0.0, 1.0, 1.0), 3, "1",
+      "per joint: 1 = the measured actuator torque drives the observer's prediction, 0 = the reference",
+      lo=0.0, hi=1.0),
     P("beso.deficit_omega_rad_s", 60.0, "rad/s", "bandwidth at which the SRS law compensates the torque-loop deficit"),
     Field("sfs.enabled", "bool", True, "", "flexible subsystem control on"),
     V("sfs.mode_gain", (1.0, 0.0), 2, "1", "per-mode activation"),
