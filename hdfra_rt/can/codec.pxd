@@ -6,7 +6,8 @@ from hdfra_rt.io_types cimport Measurement, Command
 
 cdef enum:
     CODEC_MAX_SIGNALS = 12
-    CODEC_MAX_MESSAGES = 64
+    CODEC_MAX_MESSAGES = 96
+    CODEC_MAX_TX = 8            # controller frames built from a Command (setpoints, control words)
     CODEC_MAX_NODES = 16
     CODEC_N_IDS = 2048          # classic CAN 11-bit identifiers
     CODEC_MAX_DLC = 8
@@ -102,30 +103,71 @@ cdef class Codec:
     cdef readonly tuple names
     cdef readonly tuple data_signal_names
     cdef readonly tuple infos
+    cdef readonly object e2e          # hdfra_rt.can.profile.E2eSpec or None
 
     cdef int decode_c(self, uint32_t frame_id, const uint8_t* data, int dlc,
                       double* values, int* msg_index) noexcept nogil
     cdef int encode_c(self, int msg_index, const double* values, uint8_t* out) noexcept nogil
     cdef int _index(self, object key) except -2
 
+# Where a received signal goes (ControllerCodec.decode_into), resolved from the profile's roles
+cdef enum Dest:
+    D_NONE = 0
+    D_POS = 1               # Measurement.joint_pos_rad[slot]
+    D_PA = 2
+    D_PB = 3
+    D_STRAIN = 4            # Measurement.strain[slot]
+    D_VSTATUS = 5           # Measurement.valve_status[slot]
+    D_VCURRENT = 6
+    D_SPOOL = 7
+    D_ENC_STATUS = 8        # NodeHealth status fields
+    D_PRES_STATUS = 9
+    D_STRAIN_STATUS = 10
+    D_HB = 11               # NodeHealth.nmt_state[slot] (+1 heartbeat)
+    D_EMCY_CODE = 12        # NodeHealth.emcy_code[slot] (+1 EMCY)
+    D_EMCY_REG = 13
+
+# What a transmitted signal carries (ControllerCodec.encode_frame), resolved from the roles
+cdef enum Src:
+    S_ZERO = 0
+    S_SETPOINT = 1          # Command.valve_current_a[slot] * gain
+    S_CONTROL_WORD = 2      # Command.control_word[slot]
+
+cdef struct RxMap:          # one received message
+    int8_t n
+    int8_t src[CODEC_MAX_SIGNALS]     # data index
+    int8_t dst[CODEC_MAX_SIGNALS]     # Dest
+    int8_t slot[CODEC_MAX_SIGNALS]
+    uint32_t fresh                    # per-frame fresh bits set on acceptance
+
+cdef struct TxMap:          # one frame built from a Command
+    int16_t msg
+    int8_t n
+    int8_t src[CODEC_MAX_SIGNALS]     # Src, per data signal
+    int8_t slot[CODEC_MAX_SIGNALS]
+    double gain[CODEC_MAX_SIGNALS]
+    uint8_t has_setpoint
+
 cdef class ControllerCodec(Codec):
-    cdef int8_t kind[CODEC_MAX_MESSAGES]
-    cdef int8_t slot[CODEC_MAX_MESSAGES]
-    cdef int8_t field[CODEC_MAX_MESSAGES][4]
+    cdef RxMap rx_map[CODEC_MAX_MESSAGES]
+    cdef TxMap tx[CODEC_MAX_TX]
+    cdef readonly int n_tx
+    cdef double enc_offset[3]         # counts at angle 0 (encoder positions in counts)
+    cdef double enc_rad_per_count[3]  # direction * 2 pi / counts per revolution
+    cdef uint8_t enc_counts           # 1: the encoder role's unit is counts
     cdef int i_sync
-    cdef int i_setpoints
-    cdef int i_control_words
-    cdef int i_estop
+    cdef int i_estop                  # -1: the profile has no E-stop frame
     cdef int i_heartbeat
     cdef int i_nmt
+    cdef readonly bint sync_has_counter
     cdef NodeHealth health
     cdef readonly tuple node_names
+    cdef readonly object profile
 
     cdef int decode_into(self, Measurement* meas, uint32_t frame_id, const uint8_t* data,
                          int dlc) noexcept nogil
     cdef int decode_message_into(self, Measurement* meas, object msg)
-    cdef int encode_command(self, const Command* cmd, uint8_t* out) noexcept nogil
-    cdef int encode_control_words(self, const Command* cmd, uint8_t* out) noexcept nogil
+    cdef int encode_frame(self, int i, const Command* cmd, uint8_t* out) noexcept nogil
     cdef int encode_sync(self, uint8_t counter, uint8_t* out) noexcept nogil
     cdef int encode_heartbeat(self, uint8_t nmt_state, uint8_t* out) noexcept nogil
     cdef int encode_estop(self, uint8_t active, uint8_t reason, uint8_t* out) noexcept nogil

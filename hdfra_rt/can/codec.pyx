@@ -15,7 +15,13 @@ Two layers:
   checking alive counter and CRC-8 (per endpoint, per message id). Used by both sides
   of the bus.
 * ``ControllerCodec(Codec)``: the controller's fast path straight into ``Measurement``
-  and out of ``Command`` (``io_types.pxd``), plus node health (heartbeats, EMCY).
+  and out of ``Command`` (``io_types.pxd``), plus node health (heartbeats, EMCY). Which
+  signal feeds which field is resolved once from the bus profile's roles
+  (hdfra_rt.can.profile), never from message or signal names.
+
+Both are built from a bus profile (a ``BusProfile`` or its name: its database and, when
+it protects its frames, its E2E signals) or from a bare database (no E2E unless ``e2e``
+names the signals).
 
 Rejections are counted by reason: unknown_id, wrong_dlc, bad_crc, repeated_counter,
 counter_jump, out_of_range (``REASONS``).
@@ -31,7 +37,7 @@ from libc.string cimport memset
 from hdfra_rt.io_types cimport Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, \
     FRESH_STRAINS, FRESH_VALVE_STATUS
 
-from .dbc import CRC_SIGNAL, COUNTER_SIGNAL, load_dbc, node_ids
+from .dbc import load_dbc, node_ids
 
 #: rejection reasons, indexed by RxStatus (0 is "accepted")
 REASONS = ("ok", "unknown_id", "wrong_dlc", "bad_crc", "repeated_counter",
@@ -197,7 +203,7 @@ cdef int msg_encode(const MsgLayout* m, const double* values, uint8_t counter,
 
 # ----------------------------------------------------------------------------- build
 
-cdef int _fill_layout(MsgLayout* L, object msg) except -1:
+cdef int _fill_layout(MsgLayout* L, object msg, object e2e) except -1:
     """Precompute the C layout of one cantools message; raise ValueError on anything
     the compiled codec does not support (so a bad DBC fails at start-up)."""
     cdef int i, k, nd
@@ -276,13 +282,13 @@ cdef int _fill_layout(MsgLayout* L, object msg) except -1:
                 hi = min(hi, math.floor(b + 1e-6))
         s.raw_lo = lo
         s.raw_hi = hi
-        if sig.name == CRC_SIGNAL:
+        if e2e is not None and sig.name == e2e.crc:
             if length != 8 or sig.start % 8 or sig.byte_order != "little_endian" or sig.is_signed:
                 raise ValueError(f"{name}.{sig.name}: the CRC must be one unsigned whole byte")
             s.role = ROLE_CRC
             s.data_index = -1
             L.crc_byte = sig.start // 8
-        elif sig.name == COUNTER_SIGNAL:
+        elif e2e is not None and sig.name == e2e.counter:
             if length > 8 or sig.is_signed or scale != 1.0 or offset != 0.0:
                 raise ValueError(f"{name}.{sig.name}: the alive counter must be unsigned raw, <= 8 bits")
             s.role = ROLE_COUNTER
@@ -294,7 +300,7 @@ cdef int _fill_layout(MsgLayout* L, object msg) except -1:
             s.data_index = nd
             nd += 1
     if (L.crc_byte >= 0) != (L.counter_sig >= 0):
-        raise ValueError(f"{name}: E2E needs both {CRC_SIGNAL} and {COUNTER_SIGNAL}")
+        raise ValueError(f"{name}: E2E needs both {e2e.crc} and {e2e.counter}")
     L.n_data = nd
     return 0
 
@@ -310,19 +316,34 @@ cdef inline const uint8_t* _as_bytes(object data, Py_ssize_t* n) except NULL:
     raise TypeError("frame data must be bytes or bytearray")
 
 
+def resolve_source(source=None, e2e=None):
+    """(database, E2E spec or None, profile or None) of a codec source: a ``BusProfile``,
+    a profile name, None (the default profile), a DBC path or a cantools Database."""
+    from .profile import BusProfile, list_profiles, load_profile
+
+    if isinstance(source, BusProfile) or source is None or (isinstance(source, str) and source in list_profiles()):
+        prof = load_profile(source)
+        return prof.db, (e2e if e2e is not None else prof.e2e), prof
+    if isinstance(source, (str, bytes)) or hasattr(source, "__fspath__"):
+        return load_dbc(source), e2e, None
+    return source, e2e, None
+
+
 cdef class Codec:
     """Generic compiled codec for one endpoint (a node, or everything when ``node`` is
-    None). ``db``: a cantools Database, a DBC path, or None for ``can_dbc/hdfra.dbc``.
+    None). ``source``: a bus profile (``BusProfile`` or name; None = the default
+    profile), or a DBC path / cantools Database (then ``e2e``, an object with ``crc`` and
+    ``counter`` signal names, turns on E2E for the messages carrying both).
 
     The endpoint decodes the messages it receives (``rx_names``: messages whose DBC
     receivers include ``node``) and encodes those it sends (``tx_names``). E2E state
     (last alive counter received, next counter to send) is kept per message.
     """
 
-    def __init__(self, db=None, node=None, *, int max_delta_counter=DEFAULT_MAX_DELTA_COUNTER):
+    def __init__(self, source=None, node=None, *, e2e=None, int max_delta_counter=DEFAULT_MAX_DELTA_COUNTER):
         cdef int k
-        if db is None or isinstance(db, (str, bytes)) or hasattr(db, "__fspath__"):
-            db = load_dbc(db)
+        db, e2e, _ = resolve_source(source, e2e)
+        self.e2e = e2e
         if not 1 <= max_delta_counter <= 14:
             raise ValueError("max_delta_counter must be within 1..14")
         self.db = db
@@ -338,7 +359,7 @@ cdef class Codec:
         memset(self.counts_by_msg, 0, sizeof(self.counts_by_msg))
         names, dnames, infos = [], [], []
         for k, msg in enumerate(msgs):
-            _fill_layout(&self.msgs[k], msg)
+            _fill_layout(&self.msgs[k], msg, e2e)
             if self.index_of[msg.frame_id] != -1:
                 raise ValueError(f"duplicate frame id 0x{msg.frame_id:03X}")
             self.index_of[msg.frame_id] = k
@@ -352,7 +373,8 @@ cdef class Codec:
             self.rx_state[k].last_counter = -1
             self.rx_state[k].max_delta = max_delta_counter
             self.tx_counter[k] = 0
-            data = tuple(s.name for s in msg.signals if s.name not in (CRC_SIGNAL, COUNTER_SIGNAL))
+            data = tuple(s.name for s in msg.signals
+                         if e2e is None or s.name not in (e2e.crc, e2e.counter))
             names.append(msg.name)
             dnames.append(data)
             infos.append(MessageInfo(k, msg.name, msg.frame_id, msg.length, senders,
@@ -568,134 +590,237 @@ cdef class Codec:
 
 # ----------------------------------------------------------------------------- controller
 
-cdef enum Kind:
-    K_NONE = 0
-    K_VALVE = 1
-    K_ENCODER = 2
-    K_PRESSURE = 3
-    K_STRAIN = 4
-    K_HEARTBEAT = 5
-    K_EMCY = 6
+_TWO_PI = 6.283185307179586
 
-_JOINTS = ("J1", "J2", "J3")
-_FIELDS = {
-    K_VALVE: ("StatusWord", "ActualCurrent", "SpoolPosition"),
-    K_ENCODER: ("Position", "Status"),
-    K_PRESSURE: ("PressureA", "PressureB", "Status"),
-    K_STRAIN: ("Strain1", "Strain2", "Status"),
-    K_HEARTBEAT: ("NmtState",),
-    K_EMCY: ("ErrorCode", "ErrorRegister"),
-}
+
+cdef object _frame_out(int status, int dlc, uint8_t* out):
+    """(status, frame bytes or None) for the Python wrappers."""
+    if status != RX_OK:
+        return status, None
+    return status, PyBytes_FromStringAndSize(<char*>out, dlc)
+
+#: rx roles -> (Dest, per joint?) ; the slot is the joint (0..2), gauge (0..1) or node index
+_RX_ROLES = (
+    ("encoder.position", D_POS), ("pressure.a", D_PA), ("pressure.b", D_PB),
+    ("valve.status_word", D_VSTATUS), ("valve.actual_current", D_VCURRENT),
+    ("valve.spool_position", D_SPOOL), ("encoder.status", D_ENC_STATUS),
+    ("pressure.status", D_PRES_STATUS),
+)
+_FRESH_OF = {D_POS: (FRESH_ENC_J1, FRESH_ENC_J2, FRESH_ENC_J3),
+             D_PA: (FRESH_PRES_J1, FRESH_PRES_J2, FRESH_PRES_J3),
+             D_PB: (FRESH_PRES_J1, FRESH_PRES_J2, FRESH_PRES_J3),
+             D_VSTATUS: (FRESH_VALVE_J1, FRESH_VALVE_J2, FRESH_VALVE_J3)}
 
 
 cdef class ControllerCodec(Codec):
     """The controller's endpoint (DBC node ``Controller``) with the fast paths:
 
     * ``decode_into(Measurement*, id, data, dlc)``: check a received frame and write it
-      straight into the measurement struct (or node health); returns RxStatus.
-    * ``encode_command(Command*, out)``: the ValveSetpoints frame (8 bytes).
-    * ``encode_control_words``, ``encode_sync``, ``encode_heartbeat``, ``encode_estop``.
+      straight into the measurement struct (or node health); returns RxStatus;
+    * ``encode_frame(i, Command*, out)``: the i-th frame built from a Command (``n_tx``
+      of them: the profile's setpoint frames -- one shared frame, or one per valve with
+      its control word -- and control-word-only frames);
+    * ``encode_sync``, ``encode_heartbeat``, ``encode_estop`` (profiles with an E-stop frame).
 
-    Message-to-field wiring is resolved by DBC message and signal names here, once.
+    ``source``: a bus profile (``BusProfile`` as configured, or a name; None = default).
+    ``bus``: the [bus] settings (``hdfra_rt.config.bus.BusSettings``) for what the profile
+    leaves to the configuration: encoder resolution, zero and direction (positions in
+    counts) and the valve characteristic (setpoints as a fraction of full stroke).
+    Message-to-field wiring is resolved from the profile's roles here, once.
     """
 
-    def __init__(self, db=None, node="Controller", *, int max_delta_counter=DEFAULT_MAX_DELTA_COUNTER):
-        cdef int k, f
-        Codec.__init__(self, db, node, max_delta_counter=max_delta_counter)
+    def __init__(self, source=None, node="Controller", *, bus=None,
+                 int max_delta_counter=DEFAULT_MAX_DELTA_COUNTER):
+        cdef int k, j, i
+        from .profile import load_profile
+
+        prof = load_profile(source)
+        Codec.__init__(self, prof, node, max_delta_counter=max_delta_counter)
+        self.profile = prof
         memset(&self.health, 0, sizeof(NodeHealth))
+        memset(self.rx_map, 0, sizeof(self.rx_map))
+        memset(self.tx, 0, sizeof(self.tx))
         nodes = [n.name for n in self.db.nodes]
         if len(nodes) > CODEC_MAX_NODES:
             raise ValueError("too many nodes")
         self.node_names = tuple(nodes)
         for k in range(CODEC_MAX_NODES):
             self.health.nmt_state[k] = 0xFF
-        for k in range(self.n_msgs):
-            self.kind[k] = K_NONE
-            self.slot[k] = -1
-            name = self.names[k]
-            kind, slot = K_NONE, -1
-            for j, jn in enumerate(_JOINTS):
-                if name == f"ValveStatus{jn}":
-                    kind, slot = K_VALVE, j
-                elif name == f"Encoder{jn}":
-                    kind, slot = K_ENCODER, j
-                elif name == f"Pressure{jn}":
-                    kind, slot = K_PRESSURE, j
-            if name == "StrainL3":
-                kind, slot = K_STRAIN, 0
-            elif name.startswith("Heartbeat") and name[9:] in nodes:
-                kind, slot = K_HEARTBEAT, nodes.index(name[9:])
-            elif name.startswith("Emcy") and name[4:] in nodes:
-                kind, slot = K_EMCY, nodes.index(name[4:])
-            if kind == K_NONE or not self.rx_enabled[k]:
-                continue
-            sig = self.data_signal_names[k]
-            for f, fname in enumerate(_FIELDS[kind]):
-                if fname not in sig:
-                    raise ValueError(f"DBC message {name} lacks signal {fname}")
-                self.field[k][f] = sig.index(fname)
-            self.kind[k] = kind
-            self.slot[k] = slot
-        for want in ("ValveStatusJ1", "EncoderJ1", "PressureJ1", "StrainL3"):
-            if want not in self.names or self.kind[self.names.index(want)] == K_NONE:
-                raise ValueError(f"DBC lacks {want} for the controller")
 
-        def idx(name, fields):
-            if name not in self.names:
-                raise ValueError(f"DBC lacks {name}")
-            kk = self.names.index(name)
-            if tuple(self.data_signal_names[kk]) != tuple(fields):
-                raise ValueError(f"{name}: expected data signals {fields}, DBC has {self.data_signal_names[kk]}")
-            return kk
-        self.i_setpoints = idx("ValveSetpoints", tuple(f"Current{j}" for j in _JOINTS))
-        self.i_control_words = idx("ValveControlWords", tuple(f"ControlWord{j}" for j in _JOINTS))
-        self.i_sync = idx("Sync", ("SyncCounter",))
-        self.i_estop = idx("EStop", ("Active", "Reason"))
-        self.i_heartbeat = idx(f"Heartbeat{node}", ("NmtState",))
-        self.i_nmt = idx("Nmt", ("Command", "NodeId"))
+        def where(ref, role):
+            if ref.message not in self.names:
+                raise ValueError(f"role {role}: no message {ref.message}")
+            kk = self.names.index(ref.message)
+            sig = self.data_signal_names[kk]
+            if ref.signal not in sig:
+                raise ValueError(f"role {role}: {ref} is not a data signal")
+            return kk, sig.index(ref.signal)
+
+        def unit(ref):
+            return self.db.get_message_by_name(ref.message).get_signal_by_name(ref.signal).unit or ""
+
+        def rx(role, dst, slot, fresh=0):
+            ref = prof.role(role, joint=slot + 1 if dst not in (D_HB, D_EMCY_CODE, D_EMCY_REG) else None,
+                            node=nodes[slot] if dst in (D_HB, D_EMCY_CODE, D_EMCY_REG) else None) \
+                if role not in ("strain.gauge1", "strain.gauge2", "strain.status") else prof.role(role)
+            if ref is None:
+                return None
+            kk, d = where(ref, role)
+            if not self.rx_enabled[kk]:
+                return None
+            wiring.append((kk, d, dst, slot, fresh))
+            return ref
+
+        # sensors and valve status, per joint
+        wiring = []                     # (message index, data index, Dest, slot, fresh bits)
+        self.enc_counts = 0
+        bus_values = bus
+        for role, dst in _RX_ROLES:
+            for j in range(3):
+                ref = rx(role, dst, j, _FRESH_OF[dst][j] if dst in _FRESH_OF else 0)
+                if ref is not None and dst == D_POS:
+                    u = unit(ref)
+                    if u == "counts":
+                        if bus_values is None:
+                            raise ValueError(f"{ref}: encoder positions in counts need the [bus] encoder settings")
+                        self.enc_counts = 1
+                        cpr = float(bus_values["encoder_counts_per_rev"])
+                        self.enc_offset[j] = float(bus_values["encoder_offset_counts"][j])
+                        self.enc_rad_per_count[j] = float(bus_values["encoder_direction"][j]) * _TWO_PI / cpr
+                    elif u != "rad":
+                        raise ValueError(f"{ref}: encoder position unit {u!r} (expected rad or counts)")
+                elif ref is None and role in ("encoder.position", "pressure.a", "pressure.b",
+                                              "valve.status_word", "valve.spool_position"):
+                    raise ValueError(f"profile {prof.name}: the controller needs role {role} for J{j + 1}")
+        for g, role in enumerate(("strain.gauge1", "strain.gauge2")):
+            if rx(role, D_STRAIN, g, FRESH_STRAIN_L3 | FRESH_STRAINS) is None:
+                raise ValueError(f"profile {prof.name}: the controller needs role {role}")
+        rx("strain.status", D_STRAIN_STATUS, 0)
+        for k, name in enumerate(nodes):
+            if name == node:
+                continue
+            rx("heartbeat.state", D_HB, k)
+            rx("emcy.code", D_EMCY_CODE, k)
+            rx("emcy.register", D_EMCY_REG, k)
+        for kk, d, dst, slot, fresh in wiring:
+            i = self.rx_map[kk].n
+            if i >= CODEC_MAX_SIGNALS:
+                raise ValueError(f"{self.names[kk]}: too many mapped signals")
+            self.rx_map[kk].src[i] = d
+            self.rx_map[kk].dst[i] = dst
+            self.rx_map[kk].slot[i] = slot
+            self.rx_map[kk].fresh |= fresh
+            self.rx_map[kk].n = i + 1
+
+        # frames built from a Command: every message carrying a setpoint or control word role
+        out_msgs = []
+        for role in ("valve.setpoint", "valve.control_word"):
+            for j in range(3):
+                ref = prof.require(role, joint=j + 1)
+                if ref.message not in out_msgs:
+                    out_msgs.append(ref.message)
+        if len(out_msgs) > CODEC_MAX_TX:
+            raise ValueError(f"more than {CODEC_MAX_TX} command frames")
+        full_scale = float(bus_values["valve_full_scale_current_a"]) if bus_values is not None else 0.0
+        for i, mname in enumerate(out_msgs):
+            kk = self.names.index(mname)
+            if not self.tx_enabled[kk]:
+                raise ValueError(f"{mname}: not sent by {node}")
+            t = &self.tx[i]
+            t.msg = kk
+            t.n = self.msgs[kk].n_data
+            for d in range(t.n):
+                t.src[d] = S_ZERO
+            for j in range(3):
+                ref = prof.require("valve.setpoint", joint=j + 1)
+                if ref.message == mname:
+                    _, d = where(ref, "valve.setpoint")
+                    t.src[d] = S_SETPOINT
+                    t.slot[d] = j
+                    t.has_setpoint = 1
+                    u = unit(ref)
+                    if u == "A":
+                        t.gain[d] = 1.0
+                    elif u == "1":
+                        if not full_scale > 0:
+                            raise ValueError(f"{ref}: setpoints as a fraction need bus.valve_full_scale_current_a")
+                        t.gain[d] = 1.0 / full_scale
+                    else:
+                        raise ValueError(f"{ref}: setpoint unit {u!r} (expected A or 1)")
+                ref = prof.require("valve.control_word", joint=j + 1)
+                if ref.message == mname:
+                    _, d = where(ref, "valve.control_word")
+                    t.src[d] = S_CONTROL_WORD
+                    t.slot[d] = j
+        self.n_tx = len(out_msgs)
+
+        self.i_sync = self.names.index(prof.require("sync").message)
+        self.sync_has_counter = prof.has("sync.counter")
+        self.i_heartbeat = self.names.index(prof.require("heartbeat.state", node=node).message)
+        self.i_nmt = self.names.index(prof.require("nmt.command").message)
+        self.i_estop = self.names.index(prof.role("estop.active").message) if prof.has("estop.active") else -1
+        if self.sync_has_counter and self.msgs[self.i_sync].n_data != 1:
+            raise ValueError("the SYNC counter must be the SYNC's only data signal")
+        if tuple(self.data_signal_names[self.i_nmt]) != (prof.require("nmt.command").signal,
+                                                         prof.require("nmt.node_id").signal):
+            raise ValueError("the NMT message must carry the command, then the node id")
 
     cdef int decode_into(self, Measurement* meas, uint32_t frame_id, const uint8_t* data,
                          int dlc) noexcept nogil:
         cdef double v[CODEC_MAX_SIGNALS]
-        cdef int k, j, status
+        cdef double x
+        cdef int k, i, j, status
         cdef uint32_t fm
+        cdef const RxMap* m
         status = self.decode_c(frame_id, data, dlc, v, &k)
         if status != RX_OK:
             return status
-        j = self.slot[k]
-        fm = meas.fresh_mask
-        if self.kind[k] == K_PRESSURE:
-            meas.p_a_pa[j] = v[self.field[k][0]]
-            meas.p_b_pa[j] = v[self.field[k][1]]
-            self.health.pressure_status[j] = <uint8_t>v[self.field[k][2]]
-            fm |= FRESH_PRES_J1 << j
-            if (fm & (FRESH_PRES_J1 | FRESH_PRES_J2 | FRESH_PRES_J3)) == (FRESH_PRES_J1 | FRESH_PRES_J2 | FRESH_PRES_J3):
-                fm |= FRESH_PRESSURES
-        elif self.kind[k] == K_ENCODER:
-            meas.joint_pos_rad[j] = v[self.field[k][0]]
-            self.health.encoder_status[j] = <uint8_t>v[self.field[k][1]]
-            fm |= FRESH_ENC_J1 << j
-            if (fm & (FRESH_ENC_J1 | FRESH_ENC_J2 | FRESH_ENC_J3)) == (FRESH_ENC_J1 | FRESH_ENC_J2 | FRESH_ENC_J3):
-                fm |= FRESH_ENCODERS
-        elif self.kind[k] == K_STRAIN:
-            meas.strain[0] = v[self.field[k][0]]
-            meas.strain[1] = v[self.field[k][1]]
-            self.health.strain_status = <uint8_t>v[self.field[k][2]]
-            fm |= FRESH_STRAIN_L3 | FRESH_STRAINS
-        elif self.kind[k] == K_VALVE:
-            meas.valve_status[j] = <uint16_t>v[self.field[k][0]]
-            meas.valve_current_a[j] = v[self.field[k][1]]
-            meas.spool_pos_frac[j] = v[self.field[k][2]]
-            fm |= FRESH_VALVE_J1 << j
-            if (fm & (FRESH_VALVE_J1 | FRESH_VALVE_J2 | FRESH_VALVE_J3)) == (FRESH_VALVE_J1 | FRESH_VALVE_J2 | FRESH_VALVE_J3):
-                fm |= FRESH_VALVE_STATUS
-        elif self.kind[k] == K_HEARTBEAT:
-            self.health.nmt_state[j] = <uint8_t>v[self.field[k][0]]
-            self.health.heartbeats[j] += 1
-        elif self.kind[k] == K_EMCY:
-            self.health.emcy_code[j] = <uint16_t>v[self.field[k][0]]
-            self.health.emcy_register[j] = <uint8_t>v[self.field[k][1]]
-            self.health.emcy_count[j] += 1
+        m = &self.rx_map[k]
+        fm = meas.fresh_mask | m.fresh
+        for i in range(m.n):
+            j = m.slot[i]
+            x = v[m.src[i]]
+            if m.dst[i] == D_POS:
+                if self.enc_counts:
+                    x = x - self.enc_offset[j]            # 32-bit position value: signed wrap
+                    if x >= 2147483648.0:
+                        x -= 4294967296.0
+                    elif x < -2147483648.0:
+                        x += 4294967296.0
+                    x *= self.enc_rad_per_count[j]
+                meas.joint_pos_rad[j] = x
+            elif m.dst[i] == D_PA:
+                meas.p_a_pa[j] = x
+            elif m.dst[i] == D_PB:
+                meas.p_b_pa[j] = x
+            elif m.dst[i] == D_STRAIN:
+                meas.strain[j] = x
+            elif m.dst[i] == D_VSTATUS:
+                meas.valve_status[j] = <uint16_t>x
+            elif m.dst[i] == D_VCURRENT:
+                meas.valve_current_a[j] = x
+            elif m.dst[i] == D_SPOOL:
+                meas.spool_pos_frac[j] = x
+            elif m.dst[i] == D_ENC_STATUS:
+                self.health.encoder_status[j] = <uint8_t>x
+            elif m.dst[i] == D_PRES_STATUS:
+                self.health.pressure_status[j] = <uint8_t>x
+            elif m.dst[i] == D_STRAIN_STATUS:
+                self.health.strain_status = <uint8_t>x
+            elif m.dst[i] == D_HB:
+                self.health.nmt_state[j] = <uint8_t>x
+                self.health.heartbeats[j] += 1
+            elif m.dst[i] == D_EMCY_CODE:
+                self.health.emcy_code[j] = <uint16_t>x
+                self.health.emcy_count[j] += 1
+            elif m.dst[i] == D_EMCY_REG:
+                self.health.emcy_register[j] = <uint8_t>x
+        if (fm & (FRESH_PRES_J1 | FRESH_PRES_J2 | FRESH_PRES_J3)) == (FRESH_PRES_J1 | FRESH_PRES_J2 | FRESH_PRES_J3):
+            fm |= FRESH_PRESSURES
+        if (fm & (FRESH_ENC_J1 | FRESH_ENC_J2 | FRESH_ENC_J3)) == (FRESH_ENC_J1 | FRESH_ENC_J2 | FRESH_ENC_J3):
+            fm |= FRESH_ENCODERS
+        if (fm & (FRESH_VALVE_J1 | FRESH_VALVE_J2 | FRESH_VALVE_J3)) == (FRESH_VALVE_J1 | FRESH_VALVE_J2 | FRESH_VALVE_J3):
+            fm |= FRESH_VALVE_STATUS
         meas.fresh_mask = fm
         return RX_OK
 
@@ -712,15 +837,21 @@ cdef class ControllerCodec(Codec):
             n = CODEC_MAX_DLC + 1
         return self.decode_into(meas, <uint32_t>msg.arbitration_id, p, <int>n)
 
-    cdef int encode_command(self, const Command* cmd, uint8_t* out) noexcept nogil:
-        return self.encode_c(self.i_setpoints, cmd.valve_current_a, out)
-
-    cdef int encode_control_words(self, const Command* cmd, uint8_t* out) noexcept nogil:
-        cdef double v[3]
-        v[0] = cmd.control_word[0]
-        v[1] = cmd.control_word[1]
-        v[2] = cmd.control_word[2]
-        return self.encode_c(self.i_control_words, v, out)
+    cdef int encode_frame(self, int i, const Command* cmd, uint8_t* out) noexcept nogil:
+        cdef double v[CODEC_MAX_SIGNALS]
+        cdef const TxMap* t
+        cdef int d
+        if i < 0 or i >= self.n_tx:
+            return RX_UNKNOWN_ID
+        t = &self.tx[i]
+        for d in range(t.n):
+            if t.src[d] == S_SETPOINT:
+                v[d] = cmd.valve_current_a[t.slot[d]] * t.gain[d]
+            elif t.src[d] == S_CONTROL_WORD:
+                v[d] = cmd.control_word[t.slot[d]]
+            else:
+                v[d] = 0.0
+        return self.encode_c(t.msg, v, out)
 
     cdef int encode_sync(self, uint8_t counter, uint8_t* out) noexcept nogil:
         cdef double v = counter
@@ -732,15 +863,44 @@ cdef class ControllerCodec(Codec):
 
     cdef int encode_estop(self, uint8_t active, uint8_t reason, uint8_t* out) noexcept nogil:
         cdef double v[2]
+        if self.i_estop < 0:
+            return RX_UNKNOWN_ID
         v[0] = active
         v[1] = reason
         return self.encode_c(self.i_estop, v, out)
 
     # --------------------------------------------------------------- Python wrappers
 
+    def tx_frame(self, int i):
+        """(message name, frame id, DLC, carries setpoints) of the i-th Command frame."""
+        if not 0 <= i < self.n_tx:
+            raise IndexError(i)
+        k = self.tx[i].msg
+        return self.names[k], self.infos[k].frame_id, self.infos[k].dlc, bool(self.tx[i].has_setpoint)
+
+    def tx_frame_index(self, name):
+        """Index (for ``encode_frame``) of the Command frame carried by message ``name``."""
+        for i in range(self.n_tx):
+            if self.names[self.tx[i].msg] == name:
+                return i
+        raise KeyError(f"{name} is not built from the Command")
+
     @property
-    def setpoints_index(self):
-        return self.i_setpoints
+    def sync_id(self):
+        return self.infos[self.i_sync].frame_id
+
+    @property
+    def heartbeat_id(self):
+        return self.infos[self.i_heartbeat].frame_id
+
+    @property
+    def nmt_id(self):
+        return self.infos[self.i_nmt].frame_id
+
+    @property
+    def estop_id(self):
+        """Frame id of the E-stop frame, or None (profiles without one)."""
+        return None if self.i_estop < 0 else self.infos[self.i_estop].frame_id
 
     def decode_to(self, MeasurementBuffer buf, long long frame_id, data):
         """Python-level decode_into (tests, tools): returns RxStatus."""
@@ -755,38 +915,26 @@ cdef class ControllerCodec(Codec):
         """decode_into from a python-can Message."""
         return self.decode_message_into(&buf.m, msg)
 
-    def _encode_py(self, int which, CommandBuffer cmd=None, int a=0, int b=0):
+    def encode_frame_py(self, int i, CommandBuffer cmd):
+        """(status, bytes or None) of the i-th Command frame for ``cmd``."""
         cdef uint8_t out[CODEC_MAX_DLC]
-        cdef int status, k
-        if which == 0:
-            status = self.encode_command(&cmd.c, out); k = self.i_setpoints
-        elif which == 1:
-            status = self.encode_control_words(&cmd.c, out); k = self.i_control_words
-        elif which == 2:
-            status = self.encode_sync(<uint8_t>a, out); k = self.i_sync
-        elif which == 3:
-            status = self.encode_heartbeat(<uint8_t>a, out); k = self.i_heartbeat
-        else:
-            status = self.encode_estop(<uint8_t>a, <uint8_t>b, out); k = self.i_estop
-        if status != RX_OK:
-            return status, None
-        return status, PyBytes_FromStringAndSize(<char*>out, self.msgs[k].dlc)
-
-    def encode_setpoints_py(self, CommandBuffer cmd):
-        """(status, bytes or None) of the ValveSetpoints frame for ``cmd``."""
-        return self._encode_py(0, cmd)
-
-    def encode_control_words_py(self, CommandBuffer cmd):
-        return self._encode_py(1, cmd)
+        if not 0 <= i < self.n_tx:
+            return RX_UNKNOWN_ID, None
+        return _frame_out(self.encode_frame(i, &cmd.c, out), self.msgs[self.tx[i].msg].dlc, out)
 
     def encode_sync_py(self, int counter):
-        return self._encode_py(2, None, counter)
+        cdef uint8_t out[CODEC_MAX_DLC]
+        return _frame_out(self.encode_sync(<uint8_t>counter, out), self.msgs[self.i_sync].dlc, out)
 
     def encode_heartbeat_py(self, int nmt_state):
-        return self._encode_py(3, None, nmt_state)
+        cdef uint8_t out[CODEC_MAX_DLC]
+        return _frame_out(self.encode_heartbeat(<uint8_t>nmt_state, out), self.msgs[self.i_heartbeat].dlc, out)
 
     def encode_estop_py(self, int active, int reason):
-        return self._encode_py(4, None, active, reason)
+        cdef uint8_t out[CODEC_MAX_DLC]
+        if self.i_estop < 0:
+            return RX_UNKNOWN_ID, None
+        return _frame_out(self.encode_estop(<uint8_t>active, <uint8_t>reason, out), self.msgs[self.i_estop].dlc, out)
 
     def node_health(self):
         """Node health: {'nodes': {name: {nmt_state, heartbeats, emcy_code, emcy_register,
@@ -818,6 +966,7 @@ cdef class MeasurementBuffer:
         memset(&self.m, 0, sizeof(Measurement))
         for i in range(3):
             self.m.joint_vel_rad_s[i] = NAN
+            self.m.valve_current_a[i] = NAN     # not every profile carries it
 
     def clear_fresh(self):
         self.m.fresh_mask = 0

@@ -1,8 +1,8 @@
-"""Load the bus contract (``can_dbc/hdfra.dbc``) with cantools, strictly.
+"""Load a bus contract (a DBC under ``can_dbc/``) with cantools, strictly.
 
 The DBC is the only place frame layouts are written. Everything else (codec layouts,
 kernel filters, the schedule's frame ids and lengths) is derived from the database
-returned here.
+returned here. Which DBC a run uses is its bus profile's (``hdfra_rt.can.profile``).
 """
 from __future__ import annotations
 
@@ -12,24 +12,21 @@ from pathlib import Path
 
 from ..errors import ConfigError
 
-#: names of the E2E signals (declared as ordinary unsigned signals in the DBC)
-CRC_SIGNAL = "CRC"
-COUNTER_SIGNAL = "AliveCounter"
-
-#: the default DBC; ``HDFRA_DBC`` in the environment overrides it
-DBC_PATH = Path(__file__).resolve().parents[2] / "can_dbc" / "hdfra.dbc"
-
-
-def default_dbc_path() -> Path:
-    env = os.environ.get("HDFRA_DBC")
-    return Path(env) if env else DBC_PATH
+DBC_DIR = Path(__file__).resolve().parents[2] / "can_dbc"
+#: the DBC of each shipped profile (can_dbc/<profile>.toml names it)
+CIA_DBC_PATH = DBC_DIR / "cia.dbc"
+E2E_DBC_PATH = DBC_DIR / "hdfra.dbc"
 
 
 def load_dbc(path: str | os.PathLike | None = None, strict: bool = True):
     """Parse a DBC file with cantools (``strict``: overlapping or out-of-frame signals
-    are errors). The default file is parsed once per process and cached."""
-    p = Path(path) if path is not None else default_dbc_path()
-    return _load(str(p.resolve()), strict)
+    are errors); None: the default profile's DBC. Each file is parsed once per process
+    and cached (treat the result as read-only: ``BusProfile.configured`` copies it)."""
+    if path is None:
+        from .profile import load_profile
+
+        return load_profile(None).db
+    return _load(str(Path(path).resolve()), strict)
 
 
 @functools.lru_cache(maxsize=8)

@@ -1,7 +1,8 @@
 """The bus schedule: which frame, at which rate, in which substep. One place, as data.
 
-Frame ids and lengths come from the DBC (by message name); this module only says when
-frames are sent. Used by ``hdfra-rt bus-load`` and by the loop / firmware models:
+Frame ids and lengths come from the DBC (by message name); the entries come from the bus
+profile's [[schedule]] (can_dbc/<profile>.toml); this module only says when frames are
+sent. Used by ``hdfra-rt bus-load`` and by the loop / firmware models:
 
 * ``trigger="loop"``: sent by the controller from its fixed-step loop, in substeps
   ``k`` with ``(k - phase) % period == 0`` (``k`` counts substeps from the start).
@@ -55,33 +56,27 @@ class Entry:
     note: str = ""
 
 
-J = ("J1", "J2", "J3")
-
-DEFAULT_ENTRIES: tuple[Entry, ...] = (
-    Entry("Sync", "loop", 1, "substep", 0, "starts every substep; devices sample on it"),
-    Entry("ValveSetpoints", "loop", 1, "substep", 0, "3 valve currents, fast subsystem output"),
-    *(Entry(f"Pressure{j}", "sync", 2, "substep", 0, "hydraulic subsystem (fastest)") for j in J),
-    Entry("StrainL3", "sync", 2, "substep", 1, "flexible modes (34 / 110 Hz)"),
-    *(Entry(f"Encoder{j}", "sync", 1, "major", 1, "rigid motion, once per major cycle") for j in J),
-    *(Entry(f"ValveStatus{j}", "sync", 2, "major", 3, "status word, actual current, spool") for j in J),
-    Entry("ValveControlWords", "loop", 10, "major", 5, "also sent at once on change"),
-    Entry("HeartbeatController", "loop", 10, "major", 7, "consumer timeout in the devices"),
-    *(Entry(f"Heartbeat{n}", "timer", 0.1, "s", 0, "CiA 301 heartbeat producer")
-      for n in ("ValveJ1", "ValveJ2", "ValveJ3", "EncoderJ1", "EncoderJ2", "EncoderJ3",
-                "PressureJ1", "PressureJ2", "PressureJ3", "StrainL3")),
-)
-
 #: frames sent on events only (not in the cyclic load figure)
-EVENT_MESSAGES = ("Nmt", "EStop", "ValveControlWords (on change)", "Emcy* (10 nodes)")
+EVENT_MESSAGES = ("Nmt", "EStop (hdfra-e2e)", "ValveControlWords (hdfra-e2e, on change)", "Emcy* (10 nodes)",
+                  "Sdo* (commissioning, before the loop)")
 
 
 @dataclass
 class Schedule:
-    entries: tuple[Entry, ...] = DEFAULT_ENTRIES
+    """The cyclic schedule of one bus profile (``BusProfile.schedule()`` builds it).
+
+    ``sync_counter``: the SYNC carries a counter. With one, a device TPDO is phased by its
+    SYNC start value (0x1800 sub 6 = phase + 1); without one, CiA 301 devices count SYNCs
+    from NMT START and send on every period-th, so the phase of a sync entry is
+    ``period - 1`` whatever the profile file says (``configured_phase`` keeps that)."""
+
+    entries: tuple[Entry, ...]
     major_period_s: float = DEFAULT_MAJOR_PERIOD_S
     substeps: int = DEFAULT_SUBSTEPS
     db: object = None
+    sync_counter: bool = True
     _by_name: dict = field(default_factory=dict, init=False, repr=False)
+    configured_phase: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self):
         if not (self.major_period_s > 0 and math.isfinite(self.major_period_s)):
@@ -89,10 +84,16 @@ class Schedule:
         if not isinstance(self.substeps, int) or not 1 <= self.substeps <= 100:
             raise ConfigError("schedule", "substeps", f"must be an integer 1..100 (got {self.substeps})")
         if self.db is None:
-            from .dbc import load_dbc
-
-            self.db = load_dbc()
+            raise ConfigError("schedule", "db", "a schedule needs its profile's database")
         names = {m.name for m in self.db.messages}
+        entries = []
+        for e in self.entries:
+            if e.trigger == "sync" and not self.sync_counter and e.unit in ("substep", "major") \
+                    and int(e.every) == e.every and e.every >= 1:
+                self.configured_phase[e.message] = e.phase
+                e = Entry(e.message, e.trigger, e.every, e.unit, self.period_substeps(e) - 1, e.note)
+            entries.append(e)
+        self.entries = tuple(entries)
         for e in self.entries:
             key = f"entries.{e.message}"
             if e.message not in names:
@@ -127,6 +128,14 @@ class Schedule:
 
     def period_substeps(self, e: Entry) -> int:
         return int(e.every) * (self.substeps if e.unit == "major" else 1)
+
+    def transmission(self, message: str) -> tuple[int, int | None]:
+        """CANopen transmission of a device TPDO: (transmission type = period in SYNCs,
+        SYNC start value or None without a SYNC counter)."""
+        e = self._by_name[message]
+        if e.trigger != "sync":
+            raise ValueError(f"{message} is not a SYNC-triggered TPDO")
+        return self.period_substeps(e), (e.phase + 1 if self.sync_counter else None)
 
     def rate_hz(self, e: Entry) -> float:
         if e.trigger == "timer":
@@ -223,5 +232,8 @@ class Schedule:
 
 
 def default_schedule(major_period_s: float = DEFAULT_MAJOR_PERIOD_S,
-                     substeps: int = DEFAULT_SUBSTEPS, db=None) -> Schedule:
-    return Schedule(DEFAULT_ENTRIES, major_period_s, substeps, db)
+                     substeps: int = DEFAULT_SUBSTEPS, profile=None) -> Schedule:
+    """The schedule of ``profile`` (a ``BusProfile`` or a name; None: the default profile)."""
+    from .profile import load_profile
+
+    return load_profile(profile).schedule(major_period_s, substeps)

@@ -15,6 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import ConfigError
+from .bus import BUS_RULES, bus_fields
 from .schema import Field, Schema, load_toml
 
 DEFAULT_CONTROLLER_FILE = Path(__file__).with_name("controller.toml")
@@ -155,6 +156,15 @@ RULES = [
      else "gauge positions must be distinct and inside (0, link3_length_m)"),
 ]
 
+def _profiles() -> tuple[str, ...]:
+    from ..can.profile import list_profiles
+
+    return tuple(list_profiles())
+
+
+FIELDS += bus_fields(_profiles())
+RULES += BUS_RULES
+
 CONTROLLER_SCHEMA = Schema("controller", FIELDS, RULES)
 
 
@@ -177,6 +187,13 @@ class ControllerConfig:
     @property
     def substep_s(self) -> float:
         return self.major_period_s / self.substeps
+
+    @property
+    def bus(self):
+        """The [bus] settings (hdfra_rt.config.bus.BusSettings)."""
+        from .bus import BusSettings
+
+        return BusSettings.of(self)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.values.items()}

@@ -19,7 +19,7 @@ from ..errors import ConfigError
 class Field:
     """One configuration value.
 
-    kind: "float", "int", "bool", "str", or "floats" (a fixed-length list of floats).
+    kind: "float", "int", "bool", "str", "floats" or "ints" (fixed-length lists).
     lo/hi: inclusive bounds unless lo_open/hi_open. choices: allowed strings.
     """
 
@@ -44,10 +44,11 @@ class Field:
         return " and ".join(parts)
 
     def check(self, value: Any, source: str) -> Any:
-        if self.kind == "floats":
+        if self.kind in ("floats", "ints"):
             if not isinstance(value, (list, tuple)) or (self.length and len(value) != self.length):
-                raise ConfigError(source, self.key, f"expected a list of {self.length} numbers, got {value!r}")
-            return tuple(self._check_scalar(v, source, "float") for v in value)
+                raise ConfigError(source, self.key, f"expected a list of {self.length} "
+                                  f"{'integers' if self.kind == 'ints' else 'numbers'}, got {value!r}")
+            return tuple(self._check_scalar(v, source, self.kind[:-1] if self.kind == "ints" else "float") for v in value)
         return self._check_scalar(value, source, self.kind)
 
     def _check_scalar(self, value: Any, source: str, kind: str) -> Any:
