@@ -1,7 +1,8 @@
 """Benchmark section "codec" of ``hdfra-rt bench``: compiled codec against cantools.
 
-``run_codec_bench() -> dict`` measures, on the cyclic frames of the default schedule
-(same frames, same physical values for both):
+``run_codec_bench(profile) -> dict`` measures, on the cyclic frames of a bus profile's
+schedule (``profile``: a name; as the default controller configuration sets it up; same
+frames, same physical values for both):
 
 * ``encode_us`` / ``decode_us``: the compiled per-message codec as the loop calls it
   (cimported cdef methods, nogil), microseconds per frame, median and p99 of batches;
@@ -9,8 +10,9 @@
   and ``Message.decode`` (scaled, ``decode_choices=False``) of cantools;
 * ``cantools_ratio``: the smaller of the two speed-ups (cantools time / codec time);
 * ``substep_us``: one whole fast substep, the busiest of the schedule (decode_into of
-  every input frame + encode of SYNC and ValveSetpoints); ``substep_all_inputs_us``
-  the same with every cyclic input frame at once (upper bound);
+  every input frame + encode of SYNC and the profile's setpoint frames: one shared
+  frame, or one RPDO per valve); ``substep_all_inputs_us`` the same with every cyclic
+  input frame at once (upper bound);
 * ``python_api``: the Python-level wrappers (``Codec.encode``/``Codec.decode``,
   ``ControllerCodec.decode_message_to`` from a python-can Message) for reference.
 """
@@ -46,21 +48,28 @@ def sample_values(codec, name: str, rng: random.Random) -> list[float]:
     return out
 
 
-def run_codec_bench(batches: int = 4000, cantools_batches: int = 400, seed: int = 1) -> dict:
+def run_codec_bench(profile: str | None = None, batches: int = 4000, cantools_batches: int = 400,
+                    seed: int = 1) -> dict:
     import numpy as np
 
     from .can import _bench
     from .can.codec import Codec, ControllerCodec, MeasurementBuffer
-    from .can.schedule import default_schedule
+    from .config.controller import load_controller_config
 
     import can
 
     rng = random.Random(seed)
-    sched = default_schedule()
-    db = sched.db
+    bus = load_controller_config().bus
+    prof = bus.profile(profile)
+    sched = prof.schedule()
+    db = prof.db
     cyclic = [e.message for e in sched.entries]
-    any_node = Codec(db)                    # encodes and decodes everything
-    ctrl = ControllerCodec(db)
+    any_node = Codec(prof)                  # encodes and decodes everything
+
+    def controller():
+        return ControllerCodec(prof, bus=bus)
+
+    ctrl = controller()
 
     # ---- frames: each message 16 times with consecutive alive counters, interleaved
     values = {n: sample_values(any_node, n, rng) for n in cyclic}
@@ -79,7 +88,7 @@ def run_codec_bench(batches: int = 4000, cantools_batches: int = 400, seed: int 
 
     ids, data, dlc = pack(frames)
     out = np.zeros(batches, dtype=np.float64)
-    dec_codec = Codec(db)
+    dec_codec = Codec(prof)
     bad = _bench.time_decode(dec_codec, ids, data, dlc, out)
     if bad:
         raise RuntimeError(f"bench frames rejected by the decoder: {bad}")
@@ -89,7 +98,7 @@ def run_codec_bench(batches: int = 4000, cantools_batches: int = 400, seed: int 
     vals = np.zeros((len(cyclic), 12), dtype=np.float64)
     for i, n in enumerate(cyclic):
         vals[i, : len(values[n])] = values[n]
-    bad = _bench.time_encode(Codec(db), idx, vals, out)
+    bad = _bench.time_encode(Codec(prof), idx, vals, out)
     if bad:
         raise RuntimeError(f"bench values rejected by the encoder: {bad}")
     encode = _stats(out)
@@ -97,7 +106,7 @@ def run_codec_bench(batches: int = 4000, cantools_batches: int = 400, seed: int 
     # ---- controller fast path: decode_into over the frames the controller consumes
     rx = [f for f in frames if ctrl.consumes(f[1])]
     rids, rdata, rdlc = pack(rx)
-    bad = _bench.time_decode_into(ControllerCodec(db), rids, rdata, rdlc, out)
+    bad = _bench.time_decode_into(controller(), rids, rdata, rdlc, out)
     decode_into = _stats(out)
 
     # ---- cantools on the same frames
@@ -122,9 +131,9 @@ def run_codec_bench(batches: int = 4000, cantools_batches: int = 400, seed: int 
     ct_encode, ct_decode = _stats(enc_ns), _stats(dec_ns)
 
     # ---- Python-level API (reference)
-    py_codec = Codec(db)
-    py_dec_codec = Codec(db)
-    py_ctrl = ControllerCodec(db)
+    py_codec = Codec(prof)
+    py_dec_codec = Codec(prof)
+    py_ctrl = controller()
     buf = MeasurementBuffer()
     py_msgs = [can.Message(arbitration_id=f[1], data=f[2], is_extended_id=False) for f in rx]
     py_enc, py_dec, py_into = [], [], []
@@ -164,19 +173,23 @@ def run_codec_bench(batches: int = 4000, cantools_batches: int = 400, seed: int 
     per = [sched.due(k, trigger="sync") for k in range(sched.hyperperiod_substeps())]
     busiest_k = max(range(len(per)), key=lambda k: (len(per[k]), sched.substep_bits()[k]))
     busiest = per[busiest_k]
-    currents = np.array([0.01, -0.02, 0.03])
+    currents = np.array([0.01, -0.02, 0.02])
     sub = np.zeros(batches, dtype=np.float64)
-    bad = _bench.time_substep(ControllerCodec(db), *substep_inputs(busiest), currents, sub)
+    # the setpoint frames the controller sends in its busiest substep (all of them)
+    tx = np.array([i for i in range(ctrl.n_tx) if ctrl.tx_frame(i)[3]], dtype=np.intc)
+    tx_names = [ctrl.tx_frame(i)[0] for i in tx]
+    bad = _bench.time_substep(controller(), *substep_inputs(busiest), tx, currents, sub)
     if bad:
         raise RuntimeError(f"substep bench rejected {bad} frames")
     substep = _stats(sub)
-    bad = _bench.time_substep(ControllerCodec(db), *substep_inputs(sync_inputs), currents, sub)
+    bad = _bench.time_substep(controller(), *substep_inputs(sync_inputs), tx, currents, sub)
     substep_all = _stats(sub)
 
     enc_ratio = ct_encode["median"] / encode["median"]
     dec_ratio = ct_decode["median"] / decode["median"]
     ratio = min(enc_ratio, dec_ratio)
     return {
+        "profile": prof.name,
         "frames": len(cyclic),
         "messages": cyclic,
         "encode_us": encode,
@@ -189,9 +202,9 @@ def run_codec_bench(batches: int = 4000, cantools_batches: int = 400, seed: int 
         "cantools_ratio": ratio,
         "substep_us": substep,
         "substep_frames": {"substep_index": busiest_k, "decoded": busiest,
-                           "encoded": ["Sync", "ValveSetpoints"]},
+                           "encoded": [db.get_message_by_frame_id(ctrl.sync_id).name] + tx_names},
         "substep_all_inputs_us": substep_all,
-        "substep_all_inputs_frames": len(sync_inputs) + 2,
+        "substep_all_inputs_frames": len(sync_inputs) + 1 + len(tx_names),
         "python_api": {
             "encode_us": _stats(py_enc), "decode_us": _stats(py_dec),
             "decode_message_to_us": _stats(py_into),
@@ -201,7 +214,21 @@ def run_codec_bench(batches: int = 4000, cantools_batches: int = 400, seed: int 
     }
 
 
+def run_codec_section(quick: bool = False) -> dict:
+    """The ``codec`` section of ``hdfra-rt bench``: every bus profile. The top-level keys
+    stay those of the hdfra-e2e profile (the figures this section has always printed);
+    ``by_profile.<name>`` holds each profile's, side by side."""
+    from .can.profile import list_profiles
+
+    kw = {"batches": 800, "cantools_batches": 100} if quick else {}
+    by = {name: run_codec_bench(name, **kw) for name in list_profiles()}
+    out = dict(by["hdfra-e2e"])
+    out["by_profile"] = by
+    out["meets_targets"] = all(r["meets_targets"] for r in by.values())
+    return out
+
+
 if __name__ == "__main__":  # pragma: no cover - manual use
     import json
 
-    print(json.dumps(run_codec_bench(), indent=2))
+    print(json.dumps(run_codec_section(), indent=2))

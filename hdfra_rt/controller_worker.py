@@ -1,9 +1,9 @@
 """The deployed controller as a worker of the real-time loop (`hdfra-rt run`).
 
 `make_controller_worker(bus, config, schedule)` validates the controller configuration,
-builds the composite controller with its reference, the compiled codec, the safety
-supervisor and the CAN node, boots the devices (boot-up heartbeats, NMT START) and
-returns the node; the loop then calls its `io_and_step` every substep (SYNC, this SYNC's
+builds the composite controller with its reference, the compiled codec of the configured
+bus profile ([bus] table), the safety supervisor and the CAN node, boots the devices
+(boot-up heartbeats, NMT START) and returns the node; the loop then calls its `io_and_step` every substep (SYNC, this SYNC's
 process data, controller, safety chain, setpoints) and `safe_stop` at the end.
 
 The reference is the paper's trajectory by default ([reference] of the controller file is
@@ -21,7 +21,6 @@ from .errors import DeviceError, UserError
 def make_controller_worker(bus, config, schedule):
     from .can.bus import CanBus
     from .can.codec import ControllerCodec
-    from .can.schedule import default_schedule
     from .config.controller import load_controller_config
     from .core.controllers import make_controller
     from .node import ControllerNode
@@ -38,9 +37,10 @@ def make_controller_worker(bus, config, schedule):
     table = paper_reference_table(os.environ.get("HDFRA_TRAJECTORY"), seconds, cfg.substep_s)
     ctrl = make_controller("cc", cfg)
     ctrl.set_reference(table, cfg.substep_s)
-    codec = ControllerCodec()
-    node = ControllerNode(bus, ctrl, default_schedule(cfg.major_period_s, cfg.substeps), codec)
+    profile = cfg.bus.profile()
+    codec = ControllerCodec(profile, bus=cfg.bus)
+    node = ControllerNode(bus, ctrl, profile.schedule(cfg.major_period_s, cfg.substeps), codec)
     node.attach_supervisor(Supervisor(codec=codec, major_period_s=cfg.major_period_s, substeps=cfg.substeps,
                                       current_limit_a=cfg["limits.valve_current_max_a"]))
-    node.boot(float(os.environ.get("HDFRA_BOOT_TIMEOUT_S", "10")))
+    node.boot(cfg.bus.boot_timeout_s)
     return node

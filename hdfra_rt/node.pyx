@@ -6,9 +6,15 @@ One object for every way the controller meets a bus:
     the schedule says the devices answer with, runs the controller, sends the setpoints;
   * real time (`io_and_step`, the worker interface of hdfra_rt.rt.loop): the same
     substep, driven by the loop's absolute deadlines, draining whatever has arrived.
-Boot (CiA 301 / docs/hil.md "Device boot sequence"): wait for the devices' boot-up
-heartbeats, NMT START all, ValveControlWords DEVICE_MODE_ACTIVE; then the controller is
-activated (bumpless) on the first substep where every quantity has been received.
+Which frames it sends when is the bus profile's schedule (its codec and schedule say it:
+hdfra_rt.can.profile): SYNC every substep (with a counter where the profile has one), the
+Command frames (one shared setpoint frame, or each valve's RPDO1 with its control word)
+and the controller heartbeat on their loop entries. The valves' control word is
+DEVICE_MODE_ACTIVE until a trip, DISABLED after (level-triggered: in every frame that
+carries it). Boot (CiA 301 / docs/hil.md "Device boot sequence"): the devices'
+boot-up or heartbeat, then NMT START all (after SDO commissioning where the caller runs
+it: hdfra_rt.commissioning); the controller is activated (bumpless) on the first substep
+where every quantity has been received.
 The decode -> controller -> encode path works on C structs; python-can calls hold the GIL.
 """
 import time
@@ -21,7 +27,7 @@ from libc.string cimport memset
 from libc.math cimport isfinite
 
 from hdfra_rt.io_types cimport Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
-from hdfra_rt.can.codec cimport ControllerCodec, RX_OK, CODEC_MAX_DLC
+from hdfra_rt.can.codec cimport ControllerCodec, RX_OK, CODEC_MAX_DLC, S_CONTROL_WORD
 from hdfra_rt.core.controllers cimport Controller
 from hdfra_rt.safety.supervisor cimport Supervisor, SAFETY_TRIPPED
 
@@ -46,6 +52,14 @@ cdef class ControllerNode:
     cdef readonly object bus
     cdef readonly object schedule
     cdef object expected          # per substep of the hyperperiod: frozenset of frame ids
+    cdef object tx_due            # per substep of the hyperperiod: tuple of Command-frame indices
+    cdef object hb_due            # per substep of the hyperperiod: controller heartbeat due
+    cdef object own_ids           # frame ids this node sends (echoes are ignored)
+    cdef int sync_overflow        # SYNC counter 1..overflow (0: SYNC without counter)
+    cdef uint32_t id_sync
+    cdef uint32_t id_nmt
+    cdef uint32_t id_heartbeat
+    cdef long estop_id            # external E-stop frame id (-1: the profile has none)
     cdef int hyper
     cdef int substeps
     cdef double substep_s
@@ -58,7 +72,6 @@ cdef class ControllerNode:
     cdef readonly int last_status
     cdef readonly int status_any
     cdef uint8_t have_all
-    cdef object ids
     cdef object on_substep        # optional callback(node) after each substep (logging)
     cdef object diag_buf
     cdef Supervisor safety        # optional supervisor (hdfra_rt.safety), may be None
@@ -76,27 +89,56 @@ cdef class ControllerNode:
     cdef long quiet_substeps
     cdef readonly double burst_mean_s   # mean time from SYNC to its last answer (EWMA)
     cdef object clock
+    cdef int cw_active
+    cdef int cw_disabled
 
     def __init__(self, bus, controller, schedule, codec=None, on_substep=None):
+        """``schedule``: the bus profile's schedule; ``codec``: the profile's
+        ``ControllerCodec`` (default: the default controller configuration's)."""
         self.bus = bus
         self.ctrl = controller
         self.schedule = schedule
-        self.codec = codec if codec is not None else ControllerCodec()
+        if codec is None:
+            from hdfra_rt.config.controller import load_controller_config
+
+            b = load_controller_config().bus
+            codec = ControllerCodec(b.profile(), bus=b)
+        self.codec = codec
+        prof = self.codec.profile
         self.substeps = controller.substeps
         self.substep_s = controller.substep_s
         self.hyper = schedule.hyperperiod_substeps()
         db = self.codec.db
-        exp = []
+        tx_index = {self.codec.tx_frame(i)[0]: i for i in range(self.codec.n_tx)}
+        hb_msg = db.get_message_by_frame_id(self.codec.heartbeat_id).name
+        sync_msg = db.get_message_by_frame_id(self.codec.sync_id).name
+        exp, due, hb = [], [], []
         for kk in range(self.hyper):
             exp.append(frozenset(db.get_message_by_name(name).frame_id
                                  for name in schedule.due(kk, trigger="sync")))
+            loop = schedule.due(kk, trigger="loop")
+            unknown = [n for n in loop if n not in tx_index and n not in (hb_msg, sync_msg)]
+            if unknown:
+                raise ValueError(f"schedule: the controller does not know how to send {unknown}")
+            due.append(tuple(tx_index[n] for n in loop if n in tx_index))
+            hb.append(hb_msg in loop)
         self.expected = tuple(exp)
-        self.cw = _choices(db, "ValveControlWords", "ControlWordJ1")
-        self.nmt_cmd = _choices(db, "Nmt", "Command")
-        self.nmt_state = _choices(db, "HeartbeatController", "NmtState")
-        self.ids = {name: db.get_message_by_name(name).frame_id
-                    for name in ("Sync", "ValveSetpoints", "ValveControlWords", "HeartbeatController",
-                                 "Nmt", "EStop")}
+        self.tx_due = tuple(due)
+        self.hb_due = tuple(hb)
+        cwref = prof.require("valve.control_word", joint=1)
+        self.cw = _choices(db, cwref.message, cwref.signal)
+        nref = prof.require("nmt.command")
+        self.nmt_cmd = _choices(db, nref.message, nref.signal)
+        href = prof.require("heartbeat.state", node="Controller")
+        self.nmt_state = _choices(db, href.message, href.signal)
+        self.id_sync = self.codec.sync_id
+        self.id_nmt = self.codec.nmt_id
+        self.id_heartbeat = self.codec.heartbeat_id
+        self.estop_id = -1 if self.codec.estop_id is None else self.codec.estop_id
+        self.sync_overflow = prof.sync_counter_overflow if self.codec.sync_has_counter else 0
+        self.own_ids = frozenset([self.id_sync] + [self.codec.tx_frame(i)[1] for i in range(self.codec.n_tx)])
+        self.cw_active = self.cw["DEVICE_MODE_ACTIVE"]
+        self.cw_disabled = self.cw["DISABLED"]
         memset(&self.meas, 0, sizeof(Measurement))
         memset(&self.cmd, 0, sizeof(Command))
         self.k = 0
@@ -148,47 +190,58 @@ cdef class ControllerNode:
         return False
 
     def send_nmt(self, int command, int node_id=0):
-        cdef uint8_t out[2]
-        out[0] = command
-        out[1] = node_id
-        self._send(self.ids["Nmt"], out, 2)
+        self.send_named(self.codec.db.get_message_by_frame_id(self.id_nmt).name, (command, node_id))
+
+    cdef void _send_frame(self, int i):
+        cdef uint8_t out[CODEC_MAX_DLC]
+        if self.codec.encode_frame(i, &self.cmd, out) == RX_OK:
+            self._send(self.codec.infos[self.codec.tx[i].msg].frame_id, out,
+                       self.codec.msgs[self.codec.tx[i].msg].dlc)
 
     def send_control_words(self, int word):
-        cdef uint8_t out[CODEC_MAX_DLC]
-        cdef int j
+        """Set every valve's control word and send each frame that carries one now (on a
+        change: hdfra-e2e's control-word frame; cia's RPDO1s, with the current setpoints)."""
+        cdef int j, i
         for j in range(3):
             self.cmd.control_word[j] = word
-        self.codec.encode_control_words(&self.cmd, out)
-        self._send(self.ids["ValveControlWords"], out, self.codec.msgs[self.codec.i_control_words].dlc)
+        for i in range(self.codec.n_tx):
+            if not self.codec.tx[i].has_setpoint or self._carries_control_word(i):
+                self._send_frame(i)
+
+    cdef bint _carries_control_word(self, int i):
+        cdef int d
+        for d in range(self.codec.tx[i].n):
+            if self.codec.tx[i].src[d] == S_CONTROL_WORD:
+                return True
+        return False
 
     def send_heartbeat(self, state=None):
         cdef uint8_t out[CODEC_MAX_DLC]
         self.codec.encode_heartbeat(self.nmt_state["OPERATIONAL"] if state is None else state, out)
-        self._send(self.ids["HeartbeatController"], out, self.codec.msgs[self.codec.i_heartbeat].dlc)
+        self._send(self.id_heartbeat, out, self.codec.msgs[self.codec.i_heartbeat].dlc)
 
     def send_estop(self, bint active, int reason=0):
+        """The E-stop frame (profiles with one; in the others the safe state reaches the
+        valves through their control words and NMT: ``safe_stop``)."""
         cdef uint8_t out[CODEC_MAX_DLC]
-        self.codec.encode_estop(active, reason, out)
-        self._send(self.ids["EStop"], out, self.codec.msgs[self.codec.i_estop].dlc)
+        if self.codec.encode_estop(active, reason, out) != RX_OK:
+            return False
+        return self._send(<uint32_t>self.estop_id, out, self.codec.msgs[self.codec.i_estop].dlc)
 
     cdef void _send_sync(self):
-        cdef uint8_t out[1]
-        self.codec.encode_sync(<uint8_t>(self.k % 240 + 1), out)
-        self._send(self.ids["Sync"], out, 1)
-
-    cdef void _send_setpoints(self):
         cdef uint8_t out[CODEC_MAX_DLC]
-        self.codec.encode_command(&self.cmd, out)
-        self._send(self.ids["ValveSetpoints"], out, 8)
+        cdef int n = self.codec.msgs[self.codec.i_sync].dlc
+        self.codec.encode_sync(<uint8_t>(self.k % self.sync_overflow + 1) if self.sync_overflow else 0, out)
+        self._send(self.id_sync, out, n)
 
     # ------------------------------------------------------------------ frames in
     cdef int _take(self, object msg):
         cdef int status
         cdef Py_ssize_t n
         cdef const uint8_t[::1] view
-        if msg.arbitration_id == self.ids["Sync"] or msg.arbitration_id == self.ids["ValveSetpoints"]:
+        if msg.arbitration_id in self.own_ids:
             return RX_OK                  # our own frames echoed by some interfaces
-        if msg.arbitration_id == self.ids["EStop"]:
+        if msg.arbitration_id == self.estop_id:
             # an external E-stop (another sender on the safety id): the supervisor's input
             if self.safety is not None and len(msg.data) > 0:
                 raw = bytes(msg.data)
@@ -283,13 +336,16 @@ cdef class ControllerNode:
                 self.cmd.valve_current_a[j] = 0.0
         self.last_status = status
         self.status_any |= status
+        # the valves' control word: DEVICE_MODE_ACTIVE, DISABLED once tripped
+        for j in range(3):
+            self.cmd.control_word[j] = self.cw_active if self.t_trip < 0 else self.cw_disabled
         if self.safety is not None:
             self._safety_step(status)
-        self._send_setpoints()
-        # 10 Hz: control words (level-triggered enable) and the controller heartbeat
-        if self.t_trip < 0 and (self.k == 0 or self.k % (10 * self.substeps) == 5):
-            self.send_control_words(self.cw["DEVICE_MODE_ACTIVE"])
-        if self.k % (10 * self.substeps) == 7:
+        # the profile's loop frames of this substep (setpoints, control words; the
+        # first substep sends every frame: the valves are enabled from it on)
+        for i in (range(self.codec.n_tx) if self.k == 0 else self.tx_due[self.k % self.hyper]):
+            self._send_frame(i)
+        if self.hb_due[self.k % self.hyper]:
             self.send_heartbeat()
         self.meas.fresh_mask = 0
         if self.on_substep is not None:
@@ -316,12 +372,12 @@ cdef class ControllerNode:
             if self.t_trip < 0:
                 self.t_trip = t
                 for name, values in sup.safe_frames():
-                    if name != "ValveSetpoints":      # zero setpoints follow in this substep
-                        self.send_named(name, values)
+                    self.send_named(name, values)
             elif self.k % self.substeps == 0:
-                # while tripped: the E-stop and DISABLED again every major cycle
+                # while tripped: the E-stop and the DISABLED control words again every
+                # major cycle (not NMT: the nodes are stopped already)
                 for name, values in sup.safe_frames():
-                    if name in ("EStop", "ValveControlWords"):
+                    if self.codec.frame_id(name) != self.id_nmt:
                         self.send_named(name, values)
 
     def _meas_dict(self):
@@ -399,8 +455,9 @@ cdef class ControllerNode:
         for j in range(3):
             self.cmd.valve_current_a[j] = 0.0
         try:
-            self._send_setpoints()
-            self.send_control_words(self.cw["DISABLED"])
+            for j in range(self.codec.n_tx):      # zero setpoints, DISABLED control words
+                self.cmd.control_word[0] = self.cmd.control_word[1] = self.cmd.control_word[2] = self.cw_disabled
+                self._send_frame(j)
             self.send_nmt(self.nmt_cmd["STOP"], 0)
         except Exception:       # noqa: BLE001 - a dead bus must not hide the stop
             pass

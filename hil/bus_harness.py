@@ -23,7 +23,6 @@ import numpy as np
 
 from hdfra_rt.can.bus import open_bus
 from hdfra_rt.can.codec import ControllerCodec
-from hdfra_rt.can.schedule import default_schedule
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
 from hdfra_rt.errors import DeviceError, UserError
@@ -72,7 +71,8 @@ def _plant_process(spec: str, scenario, mode: str, seed: int, duration: float, t
 def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str = "lockstep",
             plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, channel=None,
             capture=None, rt_priority=None, faults=None, progress=None, timing_log=None,
-            plant_overrides: list[str] | None = None, supervise: bool = True) -> RunResult:
+            plant_overrides: list[str] | None = None, supervise: bool = True,
+            bus_profile=None) -> RunResult:
     plant_params = plant_params or load_plant_params()
     ctrl_cfg = ctrl_cfg or load_controller_config()
     duration = float(duration_s if duration_s is not None else scenario.duration_s)
@@ -88,22 +88,25 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     table = reference_table(trajectory or scenario.trajectory, duration + 2 * h, h)
     ctrl = make_controller(controller, ctrl_cfg)
     ctrl.set_reference(table, h)
-    schedule = default_schedule(ctrl_cfg.major_period_s, ctrl_cfg.substeps)
-    codec = ControllerCodec()
+    # the bus profile: --bus-profile, else the controller configuration's [bus] profile
+    profile = ctrl_cfg.bus.profile(bus_profile)
+    schedule = profile.schedule(ctrl_cfg.major_period_s, ctrl_cfg.substeps)
+    codec = ControllerCodec(profile, bus=ctrl_cfg.bus)
     rec = _Recorder(n + 1, progress)
 
     sim = proc = None
     truth_path = None
     # the controller listens before the plant boots (the boot-up heartbeats are sent once);
-    # it also hears the E-stop id (an external E-stop button shares the safety id)
-    estop_id = codec.frame_id("EStop")
-    bus = open_bus(spec, rx_ids=tuple(codec.rx_ids) + (estop_id,), capture=capture)
+    # it also hears the E-stop id where the profile has one (an external E-stop button
+    # shares the safety id)
+    extra = () if codec.estop_id is None else (codec.estop_id,)
+    bus = open_bus(spec, rx_ids=tuple(codec.rx_ids) + extra, capture=capture)
     node_box: list = []
     injector = None
     if faults:
         from .faults import FaultInjector
 
-        injector = FaultInjector(faults, scenario.seed, substep_s=h, major_substeps=ctrl_cfg.substeps,
+        injector = FaultInjector(faults, scenario.seed, profile=profile, substep_s=h, major_substeps=ctrl_cfg.substeps,
                                  on_kill_controller=lambda: node_box and node_box[0].kill())
     # the plant: a thread here (virtual) or a process of its own (socketcan)
     if transport == "virtual":
@@ -111,7 +114,8 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
         sim = PlantSimulator(spec, plant_params, scenario, mode, scenario.seed,
                              duration_s=duration + h if mode == "lockstep" else None,
                              major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps,
-                             record_frames=False, injector=injector, sync_timeout_s=10.0)
+                             record_frames=False, injector=injector, sync_timeout_s=10.0,
+                             bus_profile=profile)
         sim.start()
         sim.ready.wait(5.0)
     else:
@@ -268,6 +272,7 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
     load = schedule.report()
     bus_stats["load_1mbit"] = load.get("load_1mbit")
     res.summary["bus"] = bus_stats
+    res.summary["bus_profile"] = profile.name
     if timing is not None:
         res.summary["timing"] = timing
     return res

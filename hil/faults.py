@@ -13,8 +13,8 @@ Grammar of one ``--fault SPEC`` (repeatable; docs/safety.md has the table)::
     delay:5ms@2s               every device frame held back 5 ms (whole substeps); ,id=TARGET limits it
     duplicate:0.1  duplicate:PressureJ1@2s       frames sent twice (the copy repeats the counter)
     reorder:0.05   reorder:EncoderJ1@2s          a frame held back behind the next frame of its id
-    crc:PressureJ1@2s  crc:0.01                  CRC byte corrupted (E2E messages only)
-    stuck-counter:EncoderJ3@2s                   alive counter frozen, CRC still valid
+    crc:PressureJ1@2s  crc:0.01                  CRC byte corrupted (E2E messages only: hdfra-e2e)
+    stuck-counter:EncoderJ3@2s                   alive counter frozen, CRC still valid (hdfra-e2e)
     timeout:PressureJ1@2s      the TPDO stops (aliases: encoder-timeout:J2, pressure-timeout:J1,
                                strain-timeout, valve-status-timeout:J3)
     sensor-stuck:pressure-J1@2s   the node repeats its last reading (encoder-Jx, pressure-Jx, strain)
@@ -24,8 +24,10 @@ Grammar of one ``--fault SPEC`` (repeatable; docs/safety.md has the table)::
                                   OVER_RANGE (encoder: ALARM), EMCY
     node-silence:ValveJ1@2s       no frame at all from the node (TPDO, heartbeat, EMCY)
     amp-fault:J3@2s               the amplifier goes FAULT_DISABLED and sends EMCY (,code=NAME)
-    estop@2s[+1s]                 an external E-stop: EStop ACTIVE on the bus (every major cycle),
-                                  the amplifiers act on it (,reason=NAME)
+    estop@2s[+1s]                 an external E-stop: hdfra-e2e: EStop ACTIVE on the bus (every
+                                  major cycle), the amplifiers act on it (,reason=NAME); cia (no
+                                  E-stop frame): an E-stop relay master's NMT STOP to all nodes
+                                  (every major cycle): the valves leave OPERATIONAL and disable
     bus-error@2s+0.1s             CAN error frames, ,rate=N per substep (1), ,p=P frames lost (0)
     kill-plant@2s                 the plant process dies: nothing more from any device
     kill-controller@2s            the controller process is killed (callback of the harness)
@@ -125,12 +127,11 @@ def _prob(spec: str, text: str) -> float:
     return p
 
 
-def _db(db):
-    if db is None:
-        from hdfra_rt.can.dbc import load_dbc
+def _profile(profile):
+    """A ``BusProfile`` (or a name; None: the default profile)."""
+    from hdfra_rt.can.profile import load_profile
 
-        db = load_dbc()
-    return db
+    return load_profile(profile)
 
 
 def _message(spec: str, db, text: str):
@@ -172,7 +173,8 @@ def _sensor(spec: str, text: str) -> tuple[str, int]:
     raise _bad(spec, f"{text!r} is not a sensor (encoder-J1..J3, pressure-J1..J3, strain)")
 
 
-def parse_fault(spec: str, db=None) -> Fault:
+def parse_fault(spec: str, profile=None) -> Fault:
+    """One --fault SPEC against a bus profile (its frames, its E2E signals)."""
     """Parse one fault specification (grammar in the module docstring). Raises
     ``UserError`` (one line naming the spec and the problem)."""
     if not isinstance(spec, str) or not spec.strip():
@@ -210,7 +212,9 @@ def parse_fault(spec: str, db=None) -> Fault:
             duration = _time(spec, dur, "duration")
             if duration <= 0:
                 raise _bad(spec, "duration must be > 0")
-    db = _db(db)
+    prof = _profile(profile)
+    db = prof.db
+    e2e = prof.e2e
     prob = None
     target = None
     ids: tuple[int, ...] = ()
@@ -239,8 +243,10 @@ def parse_fault(spec: str, db=None) -> Fault:
             msg = _device_message(spec, db, arg)
             target, ids = msg.name, (msg.frame_id,)
             prob = _prob(spec, params["p"]) if "p" in params else 1.0
+        if kind == "crc" and e2e is None:
+            raise _bad(spec, f"bus profile {prof.name} has no E2E CRC (crc faults need hdfra-e2e)")
         if kind == "crc" and target is not None:
-            if not any(s.name == "CRC" for s in db.get_message_by_name(target).signals):
+            if not any(s.name == e2e.crc for s in db.get_message_by_name(target).signals):
                 raise _bad(spec, f"{target} has no E2E CRC")
     elif kind in ("stuck-counter", "timeout"):
         if not arg and alias_prefix != "StrainL3":
@@ -254,8 +260,8 @@ def parse_fault(spec: str, db=None) -> Fault:
             msg = _device_message(spec, db, name)
         else:
             msg = _device_message(spec, db, arg)
-        if kind == "stuck-counter" and not any(s.name == "AliveCounter" for s in msg.signals):
-            raise _bad(spec, f"{msg.name} has no alive counter")
+        if kind == "stuck-counter" and (e2e is None or not any(s.name == e2e.counter for s in msg.signals)):
+            raise _bad(spec, f"{msg.name} has no alive counter (bus profile {prof.name})")
         target, ids = msg.name, (msg.frame_id,)
     elif kind == "node-silence":
         nodes = [n.name for n in db.nodes if n.name != "Controller"]
@@ -284,10 +290,14 @@ def parse_fault(spec: str, db=None) -> Fault:
         if extra["code"] not in codes or extra["code"] == "ERROR_RESET":
             raise _bad(spec, f"code {extra['code']!r} is not an EMCY error code of the DBC")
     if kind == "estop":
-        reasons = {str(v) for v in db.get_message_by_name("EStop").get_signal_by_name("Reason").choices.values()}
         extra = {"reason": params.get("reason", "OPERATOR")}
-        if extra["reason"] not in reasons or extra["reason"] == "NONE":
-            raise _bad(spec, f"reason {extra['reason']!r} is not in the DBC table EStopReason")
+        if prof.has("estop.reason"):
+            ref = prof.require("estop.reason")
+            reasons = {str(v) for v in db.get_message_by_name(ref.message).get_signal_by_name(ref.signal).choices.values()}
+            if extra["reason"] not in reasons or extra["reason"] == "NONE":
+                raise _bad(spec, f"reason {extra['reason']!r} is not in the DBC table EStopReason")
+        elif "reason" in params:
+            raise _bad(spec, f"bus profile {prof.name} has no E-stop frame to carry a reason")
     if kind == "bus-error":
         try:
             extra = {"rate": int(params.get("rate", "1"))}
@@ -301,23 +311,27 @@ def parse_fault(spec: str, db=None) -> Fault:
     return Fault(kind, text, onset, duration, prob, target, ids, delay, extra)
 
 
-def parse_faults(specs: Iterable[str] | None, db=None) -> list[Fault]:
-    return [parse_fault(s, db) for s in (specs or ())]
+def parse_faults(specs: Iterable[str] | None, profile=None) -> list[Fault]:
+    return [parse_fault(s, profile) for s in (specs or ())]
 
 
 # ----------------------------------------------------------------------------- injector
 
 class _E2E:
-    """CRC byte and alive-counter position of each E2E message (from the DBC)."""
+    """CRC byte and alive-counter position of each E2E message (the profile's E2E
+    signals in its DBC; none in a profile without E2E)."""
 
-    def __init__(self, db):
+    def __init__(self, profile):
         self.crc_byte: dict[int, int] = {}
         self.counter: dict[int, tuple[int, int]] = {}
-        for m in db.messages:
+        e2e = profile.e2e
+        if e2e is None:
+            return
+        for m in profile.db.messages:
             sigs = {s.name: s for s in m.signals}
-            if "CRC" in sigs and "AliveCounter" in sigs:
-                self.crc_byte[m.frame_id] = sigs["CRC"].start // 8
-                c = sigs["AliveCounter"]
+            if e2e.crc in sigs and e2e.counter in sigs:
+                self.crc_byte[m.frame_id] = sigs[e2e.crc].start // 8
+                c = sigs[e2e.counter]
                 self.counter[m.frame_id] = (c.start, c.length)
 
     def get_counter(self, fid: int, data: bytes) -> int:
@@ -362,7 +376,7 @@ class _State:
 class FaultInjector:
     """Applies a list of faults to the plant simulator's device frames and devices.
 
-    ``FaultInjector(faults, seed=0, *, db=None, substep_s=0.001, major_substeps=10,
+    ``FaultInjector(faults, seed=0, *, profile=None, substep_s=0.001, major_substeps=10,
     on_kill_controller=None, on_kill_plant=None)``: ``faults`` are ``Fault`` objects or
     spec strings. ``on_kill_controller()`` is called once at the onset of
     ``kill-controller`` (the harness kills the process); ``on_kill_plant()`` once at the
@@ -370,20 +384,21 @@ class FaultInjector:
     on vcan); without it the plant goes silent (every frame dropped from then on).
     """
 
-    def __init__(self, faults, seed: int = 0, *, db=None, substep_s: float = 0.001, major_substeps: int = 10,
+    def __init__(self, faults, seed: int = 0, *, profile=None, substep_s: float = 0.001, major_substeps: int = 10,
                  on_kill_controller: Callable[[], None] | None = None,
                  on_kill_plant: Callable[[], None] | None = None):
         from hdfra_rt.can.codec import Codec
 
-        self.db = _db(db)
-        self.faults = [f if isinstance(f, Fault) else parse_fault(f, self.db) for f in (faults or ())]
+        self.profile = _profile(profile)
+        self.db = self.profile.db
+        self.faults = [f if isinstance(f, Fault) else parse_fault(f, self.profile) for f in (faults or ())]
         self.seed = int(seed)
         self.substep_s = float(substep_s)
         self.major_substeps = int(major_substeps)
         self.states = [_State(f, random.Random((self.seed << 20) + 7919 * i + 1)) for i, f in enumerate(self.faults)]
-        self.e2e = _E2E(self.db)
+        self.e2e = _E2E(self.profile)
         self.sender = {m.frame_id: (m.senders[0] if m.senders else None) for m in self.db.messages}
-        self.codec = Codec(self.db)              # frames the injector itself puts on the bus
+        self.codec = Codec(self.profile)         # frames the injector itself puts on the bus
         self.on_kill_controller = on_kill_controller
         self.on_kill_plant = on_kill_plant
         self.plant_killed = False
@@ -409,13 +424,12 @@ class FaultInjector:
                         u()
                     st.undo.clear()
                     st.done = True
-                    if f.kind == "estop":
+                    if f.kind == "estop" and self.profile.has("estop.active"):
                         self._extra += devices.estop(False, t)
-                        self._extra.append((self.codec.frame_id("EStop"), self.codec.encode("EStop", (0, 0))))
+                        self._extra.append(self._estop_frame(0, 0))
                 if f.kind == "estop" and st.installed and not st.done and \
                         (n - st.n0) % self.major_substeps == 0:
-                    r = self._estop_reason(f)
-                    self._extra.append((self.codec.frame_id("EStop"), self.codec.encode("EStop", (1, r))))
+                    self._extra.append(self._estop_frame(1, self._estop_reason(f)))
                     st.hit(t, 0)
             elif f.kind == "kill-controller" and f.active(t) and not st.installed:
                 st.installed = True
@@ -431,8 +445,22 @@ class FaultInjector:
                     self.on_kill_plant()
 
     def _estop_reason(self, f: Fault) -> int:
-        table = {str(v): int(k) for k, v in self.db.get_message_by_name("EStop").get_signal_by_name("Reason").choices.items()}
+        if not self.profile.has("estop.reason"):
+            return 0
+        ref = self.profile.require("estop.reason")
+        table = {str(v): int(k) for k, v in self.db.get_message_by_name(ref.message).get_signal_by_name(ref.signal).choices.items()}
         return table[f.params["reason"]]
+
+    def _estop_frame(self, active: int, reason: int) -> tuple[int, bytes]:
+        """The external E-stop on the bus: the E-stop frame (profiles with one), else an
+        E-stop relay master's NMT STOP to every node."""
+        if self.profile.has("estop.active"):
+            name = self.profile.require("estop.active").message
+            return self.codec.frame_id(name), self.codec.encode(name, (active, reason))
+        nmt = self.profile.require("nmt.command").message
+        stop = {str(v): int(k) for k, v in self.db.get_message_by_name(nmt).get_signal_by_name(
+            self.profile.require("nmt.command").signal).choices.items()}["STOP"]
+        return self.codec.frame_id(nmt), self.codec.encode(nmt, (stop, 0))
 
     def _install(self, st: _State, t: float, devices) -> None:
         f = st.f
@@ -446,7 +474,10 @@ class FaultInjector:
             return
         if f.kind == "estop":
             st.undo.append(lambda: None)
-            self._extra += devices.estop(True, t, self._estop_reason(f))
+            if self.profile.has("estop.active"):
+                self._extra += devices.estop(True, t, self._estop_reason(f))
+            else:                       # the relay master's NMT STOP reaches every node
+                self._extra += devices.nmt("STOP", 0, t)
             return
         typ, j = f.params["sensor"], f.params["joint"]
         node = devices.encoders[j] if typ == "encoder" else devices.pressures[j] if typ == "pressure" else devices.strain

@@ -19,6 +19,9 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: the plant advances one substep per SYNC; realtime: wall clock")
     p.add_argument("--config", metavar="FILE", help="controller configuration TOML (default: packaged)")
+    p.add_argument("--bus-profile", metavar="NAME", default=None,
+                   help="bus profile of the controller and the simulated devices: cia (CiA 301/406/408, "
+                        "the default) or hdfra-e2e (CRC + alive counter); overrides [bus] profile")
     p.add_argument("--plant", metavar="FILE", help="plant parameter TOML (default: packaged Table 3)")
     p.add_argument("--set", dest="set_", metavar="KEY=VALUE", action="append", default=[],
                    help="override a parameter: plant.<key> (e.g. plant.bulk_modulus=4.9e8) or "
@@ -50,6 +53,13 @@ def split_overrides(items: list[str]) -> tuple[dict, dict]:
 
 def load_configs(args: argparse.Namespace):
     plant_over, ctrl_over = split_overrides(args.set_)
+    name = getattr(args, "bus_profile", None)
+    if name is not None:
+        from hdfra_rt.can.profile import list_profiles
+
+        if name not in list_profiles():
+            raise UserError(f"--bus-profile {name}: unknown bus profile; profiles: {', '.join(list_profiles())}")
+        ctrl_over["controller.bus.profile"] = name
     plant = load_plant_params(args.plant, plant_over)
     ctrl = load_controller_config(args.config, ctrl_over)
     return plant, ctrl

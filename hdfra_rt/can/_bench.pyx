@@ -68,11 +68,12 @@ def time_encode(Codec codec, const int[::1] msg_index, const double[:, ::1] valu
 
 
 def time_substep(ControllerCodec codec, const uint32_t[:, ::1] ids, const uint8_t[:, :, ::1] data,
-                 const int[:, ::1] dlc, double[::1] currents, double[::1] out_ns):
+                 const int[:, ::1] dlc, const int[::1] tx_frames, double[::1] currents, double[::1] out_ns):
     """One batch = one fast substep: clear freshness, decode_into every input frame of
     the substep (row b % rows, so alive counters stay in sequence), then encode SYNC
-    and the valve setpoints. out_ns[b] = ns for the whole substep."""
-    cdef Py_ssize_t b, i, r, rows = ids.shape[0], n = ids.shape[1]
+    and the Command frames ``tx_frames`` (the profile's setpoint frames of that
+    substep). out_ns[b] = ns for the whole substep."""
+    cdef Py_ssize_t b, i, r, rows = ids.shape[0], n = ids.shape[1], ntx = tx_frames.shape[0]
     cdef Measurement meas
     cdef Command cmd
     cdef uint8_t out_sync[CODEC_MAX_DLC]
@@ -92,7 +93,8 @@ def time_substep(ControllerCodec codec, const uint32_t[:, ::1] ids, const uint8_
                     bad += 1
             if codec.encode_sync(<uint8_t>(b % 240 + 1), out_sync) != RX_OK:
                 bad += 1
-            if codec.encode_command(&cmd, out_sp) != RX_OK:
-                bad += 1
+            for i in range(ntx):
+                if codec.encode_frame(tx_frames[i], &cmd, out_sp) != RX_OK:
+                    bad += 1
             out_ns[b] = <double>(_now_ns() - t0)
     return bad

@@ -202,8 +202,10 @@ class BusProfile:
     def schedule(self, major_period_s: float | None = None, substeps: int | None = None):
         from .schedule import DEFAULT_MAJOR_PERIOD_S, DEFAULT_SUBSTEPS, Schedule
 
-        return Schedule(self.schedule_entries(), major_period_s or DEFAULT_MAJOR_PERIOD_S,
-                        substeps or DEFAULT_SUBSTEPS, self.db, sync_counter=self.has("sync.counter"))
+        return Schedule(self.schedule_entries(),
+                        DEFAULT_MAJOR_PERIOD_S if major_period_s is None else major_period_s,
+                        DEFAULT_SUBSTEPS if substeps is None else substeps, self.db,
+                        sync_counter=self.has("sync.counter"))
 
     # ------------------------------------------------------------------ configuration
     def configured(self, node_ids: Mapping[str, int] | None = None,
@@ -292,6 +294,8 @@ def load_profile(name: str | BusProfile | None = None) -> BusProfile:
     shipped (default node ids and SYNC). ``None``: the default profile."""
     if isinstance(name, BusProfile):
         return name
+    if name is not None and not isinstance(name, (str, Path)):
+        raise TypeError(f"a bus profile is a BusProfile or a profile name, not {type(name).__name__}")
     name = name or DEFAULT_PROFILE
     p = Path(name)
     if p.suffix == ".toml" or p.is_file():

@@ -1,7 +1,7 @@
 """`hdfra-rt bench [--json PATH] [--section codec|core|loop ...] [--quick]`.
 
 Aggregates the benchmark sections, each provided by a function imported lazily:
-codec: hdfra_rt.bench_codec.run_codec_bench(), core: hdfra_rt.bench_core.run_core_bench(),
+codec: hdfra_rt.bench_codec.run_codec_section() (every bus profile), core: hdfra_rt.bench_core.run_core_bench(),
 loop: hdfra_rt.rt.bench_loop.run_loop_bench(). A missing or failing section is
 reported as {"error": "..."} without failing the others. JSON: {"codec": {...},
 "core": {...}, "loop": {...}}.
@@ -18,7 +18,7 @@ from typing import Any
 from ..cli_common import write_json
 
 SECTIONS = {
-    "codec": ("hdfra_rt.bench_codec", "run_codec_bench"),
+    "codec": ("hdfra_rt.bench_codec", "run_codec_section"),
     "core": ("hdfra_rt.bench_core", "run_core_bench"),
     "loop": ("hdfra_rt.rt.bench_loop", "run_loop_bench"),
 }

@@ -164,6 +164,21 @@ def _profiles() -> tuple[str, ...]:
 
 FIELDS += bus_fields(_profiles())
 RULES += BUS_RULES
+def _setpoint_fits(v) -> str | None:
+    """Profiles that send the setpoint as a fraction of full stroke (cia) need the full
+    scale to hold the largest command the controller may send."""
+    from ..can.profile import load_profile
+
+    prof = load_profile(v["bus.profile"])
+    ref = prof.require("valve.setpoint", joint=1)
+    unit = prof.db.get_message_by_name(ref.message).get_signal_by_name(ref.signal).unit
+    if unit == "1" and v["bus.valve_full_scale_current_a"] < v["limits.valve_current_max_a"]:
+        return (f"{v['bus.valve_full_scale_current_a']:g} A is below limits.valve_current_max_a "
+                f"= {v['limits.valve_current_max_a']:g} A: a saturated command would not fit a setpoint")
+    return None
+
+
+RULES.append(("bus.valve_full_scale_current_a", _setpoint_fits))
 
 CONTROLLER_SCHEMA = Schema("controller", FIELDS, RULES)
 

@@ -132,13 +132,21 @@ class ControllerReplayWorker:
         self.ctrl = make_controller("cc", cfg)
         self.ctrl.set_reference(self.rec["table"], cfg.substep_s)
         self.ctrl.activate(self.rec["meas0"])
-        self.codec = ControllerCodec()
+        prof = cfg.bus.profile()
+        self.codec = ControllerCodec(prof, bus=cfg.bus)
         self.cmd = CommandBuffer()
         self.bus, self.plant = bus, plant_bus
         self.out = np.zeros(3)
-        self.sync_id = self.codec.frame_id("Sync")
-        self.echo = [can.Message(arbitration_id=self.codec.frame_id(name), data=bytes(6), is_extended_id=False)
-                     for name in ("PressureJ1", "PressureJ2", "PressureJ3")]
+        self.sync_id = self.codec.sync_id
+        # the frames the deployed node sends per substep: the profile's loop schedule
+        sched = prof.schedule(cfg.major_period_s, cfg.substeps)
+        tx = {self.codec.tx_frame(i)[0]: i for i in range(self.codec.n_tx)}
+        self.hyper = sched.hyperperiod_substeps()
+        self.tx_due = [[tx[n] for n in sched.due(k, trigger="loop") if n in tx] for k in range(self.hyper)]
+        self.tx_ids = [self.codec.tx_frame(i)[1] for i in range(self.codec.n_tx)]
+        # three pressure frames answer every SYNC (their length from the profile's DBC)
+        self.echo = [can.Message(arbitration_id=r.frame_id, data=bytes(r.dlc), is_extended_id=False)
+                     for r in (self.codec.info(prof.require("pressure.a", joint=j).message) for j in (1, 2, 3))]
 
     def io_and_step(self, substep_index, major_index, t_sched_s):
         import time
@@ -146,8 +154,8 @@ class ControllerReplayWorker:
         from .loop import StepResult
 
         k = int(round(t_sched_s * 1000.0)) % self.n
-        self.bus.send(self.can.Message(arbitration_id=self.sync_id, data=bytes([k % 240 + 1]),
-                                       is_extended_id=False))
+        _status, sync = self.codec.encode_sync_py(k % 240 + 1)
+        self.bus.send(self.can.Message(arbitration_id=self.sync_id, data=sync, is_extended_id=False))
         for m in self.echo:
             self.plant.send(m)
         got = 0
@@ -157,10 +165,11 @@ class ControllerReplayWorker:
         r = self.rec
         self.ctrl.step_arrays(r["pos"][k], r["pa"][k], r["pb"][k], r["strain"][k], int(r["fresh"][k]), self.out)
         self.cmd.set(self.out)
-        _status, data = self.codec.encode_setpoints_py(self.cmd)
-        self.bus.send(self.can.Message(arbitration_id=self.codec.frame_id("ValveSetpoints"), data=data,
-                                       is_extended_id=False))
-        return StepResult(2, got, 0, t_drained, time.monotonic_ns(), 0)
+        due = self.tx_due[k % self.hyper]
+        for i in due:
+            _status, data = self.codec.encode_frame_py(i, self.cmd)
+            self.bus.send(self.can.Message(arbitration_id=self.tx_ids[i], data=data, is_extended_id=False))
+        return StepResult(1 + len(due), got, 0, t_drained, time.monotonic_ns(), 0)
 
 
 def controller_worker_factory(cycles: int) -> Callable[[Schedule, Any, Any], Any]:

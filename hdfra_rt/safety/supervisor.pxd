@@ -170,6 +170,7 @@ cdef class Supervisor:
     cdef SafetyState s
     cdef public object config
     cdef readonly object db
+    cdef readonly object profile
     cdef readonly tuple node_names
     cdef readonly tuple input_names
     cdef SafetyEvent ring[SAFETY_EVENT_CAP]
@@ -189,6 +190,7 @@ cdef class Supervisor:
     cdef object _cw
     cdef object _estop_reasons
     cdef object _nmt_commands
+    cdef object _command_frames       # [(message, data signal names, cw index or -1 per valve...)]
     cdef object _ext_reason
 
     cdef void gather(self) noexcept nogil

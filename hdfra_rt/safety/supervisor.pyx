@@ -38,8 +38,10 @@ cdef double EPS_T = 1e-9
 CTRL_BITS = {"CTRL_NONFINITE_INPUT": CTRL_NONFINITE_INPUT, "CTRL_NONFINITE_OUTPUT": CTRL_NONFINITE_OUTPUT,
              "CTRL_SATURATED": CTRL_SATURATED, "CTRL_NOT_ACTIVE": CTRL_NOT_ACTIVE}
 
-INPUTS = ("EncoderJ1", "EncoderJ2", "EncoderJ3", "PressureJ1", "PressureJ2", "PressureJ3",
-          "StrainL3", "ValveStatusJ1", "ValveStatusJ2", "ValveStatusJ3")
+#: the monitored inputs, in SafetyParams order: the message carrying each role (per joint)
+INPUT_ROLES = (("encoder.position", 1), ("encoder.position", 2), ("encoder.position", 3),
+               ("pressure.a", 1), ("pressure.a", 2), ("pressure.a", 3), ("strain.gauge1", None),
+               ("valve.status_word", 1), ("valve.status_word", 2), ("valve.status_word", 3))
 _FRESH = ("enc_j1", "enc_j2", "enc_j3", "pres_j1", "pres_j2", "pres_j3", "strain_l3",
           "valve_j1", "valve_j2", "valve_j3")
 
@@ -157,11 +159,10 @@ cdef class Supervisor:
     ``limits.valve_current_max_a``).
     """
 
-    def __init__(self, config=None, *, codec=None, db=None, double major_period_s=0.01,
+    def __init__(self, config=None, *, codec=None, profile=None, double major_period_s=0.01,
                  int substeps=10, current_limit_a=None):
         from hdfra_rt.can.codec import FRESH_BITS
-        from hdfra_rt.can.dbc import load_dbc
-        from hdfra_rt.can.schedule import default_schedule
+        from hdfra_rt.can.profile import load_profile
 
         cdef int m, j
         if isinstance(config, SafetyConfig):
@@ -169,19 +170,19 @@ cdef class Supervisor:
         else:
             cfg = load_safety_config(config)
         self.config = cfg
-        if codec is not None:
-            db = codec.db
-        elif db is None or isinstance(db, (str, bytes)) or hasattr(db, "__fspath__"):
-            db = load_dbc(db)
+        prof = codec.profile if codec is not None else load_profile(profile)
+        self.profile = prof
+        db = prof.db
         self.db = db
-        sched = default_schedule(major_period_s, substeps, db)
+        sched = prof.schedule(major_period_s, substeps)
         substep_s = sched.substep_s
         v = cfg.values
         memset(&self.p, 0, sizeof(SafetyParams))
         p = &self.p
         kinds = ("encoder",) * 3 + ("pressure",) * 3 + ("strain",) + ("valve_status",) * 3
+        self.input_names = tuple(prof.require(role, joint=j).message for role, j in INPUT_ROLES)
         for m in range(SAFETY_N_MON):
-            name = INPUTS[m]
+            name = self.input_names[m]
             e = sched.entry(name)
             p.period_k[m] = sched.period_substeps(e)
             p.phase_k[m] = e.phase
@@ -220,36 +221,64 @@ cdef class Supervisor:
         p.require_active = 1 if v["valves.require_active"] else 0
         p.grace_s = v["valves.enable_grace_s"]
 
-        # codes from the DBC value tables (never hand-coded)
-        sw = _choices(db, "ValveStatusJ1", "StatusWord")
-        p.sw_active = _code(sw, "DEVICE_MODE_ACTIVE", "ValveStatusJ1", "StatusWord")
-        p.sw_fault_hold = _code(sw, "FAULT_HOLD", "ValveStatusJ1", "StatusWord")
-        p.sw_fault_disabled = _code(sw, "FAULT_DISABLED", "ValveStatusJ1", "StatusWord")
-        nodes = tuple(n.name for n in db.nodes if n.name != "Controller")
+        # codes from the DBC value tables of the profile's roles (never hand-coded)
+        def table(role, **kw):
+            ref = prof.require(role, **kw)
+            return _choices(db, ref.message, ref.signal), ref
+
+        def code(role, name, **kw):
+            t, ref = table(role, **kw)
+            return _code(t, name, ref.message, ref.signal)
+
+        p.sw_active = code("valve.status_word", "DEVICE_MODE_ACTIVE", joint=1)
+        p.sw_fault_hold = code("valve.status_word", "FAULT_HOLD", joint=1)
+        p.sw_fault_disabled = code("valve.status_word", "FAULT_DISABLED", joint=1)
+        nodes = tuple(prof.device_nodes())
         if len(nodes) > SAFETY_MAX_NODES:
             raise ValueError(f"more than {SAFETY_MAX_NODES} device nodes in the DBC")
         self.node_names = nodes
         p.n_nodes = len(nodes)
-        nmt = _choices(db, f"Heartbeat{nodes[0]}", "NmtState")
-        p.nmt_operational = _code(nmt, "OPERATIONAL", f"Heartbeat{nodes[0]}", "NmtState")
-        enc = _choices(db, "EncoderJ1", "Status")
-        p.enc_alarm = _code(enc, "ALARM", "EncoderJ1", "Status")
-        sen = _choices(db, "PressureJ1", "Status")
-        p.sensor_fault = _code(sen, "FAULT", "PressureJ1", "Status")
-        p.sensor_over_range = _code(sen, "OVER_RANGE", "PressureJ1", "Status")
-        cw = _choices(db, "ValveControlWords", "ControlWordJ1")
-        self.cw_disabled = _code(cw, "DISABLED", "ValveControlWords", "ControlWordJ1")
+        p.nmt_operational = code("heartbeat.state", "OPERATIONAL", node=nodes[0])
+        # status values the profile may not carry (cia: sensor faults come as EMCY):
+        # 0xFF never matches a status byte the codec stores
+        p.enc_alarm = code("encoder.status", "ALARM", joint=1) if prof.has("encoder.status") else 0xFF
+        if prof.has("pressure.status"):
+            p.sensor_fault = code("pressure.status", "FAULT", joint=1)
+            p.sensor_over_range = code("pressure.status", "OVER_RANGE", joint=1)
+        else:
+            p.sensor_fault = p.sensor_over_range = 0xFF
+        cw, _ = table("valve.control_word", joint=1)
+        self.cw_disabled = _code(cw, "DISABLED", "valve.control_word", "")
         self._cw = cw
-        self._estop_reasons = _choices(db, "EStop", "Reason")
-        self._nmt_commands = _choices(db, "Nmt", "Command")
-        self.input_names = INPUTS
-        # E-stop frames from an external source: decoded by an endpoint that receives them
-        receivers = set()
-        estop_msg = db.get_message_by_name("EStop")
-        for s in estop_msg.signals:
-            receivers.update(s.receivers)
-        self.estop_codec = Codec(db, node=sorted(receivers)[0] if receivers else None)
-        self.estop_id = estop_msg.frame_id
+        self._nmt_commands = _choices(db, prof.require("nmt.command").message, prof.require("nmt.command").signal)
+        # frames the safe state and the re-arm are made of: every message carrying a
+        # control word or a setpoint role, with the slots of both per data signal
+        e2e = prof.e2e
+        frames = []
+        for role in ("valve.control_word", "valve.setpoint"):
+            for j in (1, 2, 3):
+                ref = prof.require(role, joint=j)
+                if ref.message not in [f[0] for f in frames]:
+                    sigs = [s.name for s in db.get_message_by_name(ref.message).signals
+                            if e2e is None or s.name not in (e2e.crc, e2e.counter)]
+                    frames.append((ref.message, tuple(sigs), {}))
+                for f in frames:
+                    if f[0] == ref.message:
+                        f[2][ref.signal] = role
+        self._command_frames = tuple(frames)
+        # E-stop frames from an external source (profiles with an E-stop frame only)
+        if prof.has("estop.active"):
+            estop_msg = db.get_message_by_name(prof.require("estop.active").message)
+            receivers = set()
+            for sg in estop_msg.signals:
+                receivers.update(sg.receivers)
+            self.estop_codec = Codec(prof, node=sorted(receivers)[0] if receivers else None)
+            self.estop_id = estop_msg.frame_id
+            self._estop_reasons = _choices(db, estop_msg.name, prof.require("estop.reason").signal)
+        else:
+            self.estop_codec = None
+            self.estop_id = 0xFFFFFFFF
+            self._estop_reasons = {}
         self.codec = None
         self.h = NULL
         self.reset()
@@ -264,7 +293,7 @@ cdef class Supervisor:
         so a counter jump means a reordered or corrupted stream (docs/safety.md)."""
         cdef int m, d
         for m in range(SAFETY_N_MON):
-            self.c_msg[m] = codec.index(INPUTS[m])
+            self.c_msg[m] = codec.index(self.input_names[m])
         for d in range(SAFETY_MAX_NODES):
             self.c_node[d] = -1
         for d, name in enumerate(self.node_names):
@@ -273,8 +302,10 @@ cdef class Supervisor:
             self.c_node[d] = codec.node_names.index(name)
         if configure:
             k = int(self.config["e2e.max_delta_counter"])
-            for name in INPUTS + tuple(f"Heartbeat{n}" for n in self.node_names):
-                codec.set_max_delta_counter(name, k)
+            hb = tuple(self.profile.require("heartbeat.state", node=n).message for n in self.node_names)
+            for name in self.input_names + hb:
+                if codec.info(name).e2e:
+                    codec.set_max_delta_counter(name, k)
         self.codec = codec
         self.h = &codec.health
         self.c_counts = &codec.counts[0]
@@ -376,7 +407,7 @@ cdef class Supervisor:
         """Frames the ControllerCodec does not decode: the EStop. Returns 1 if consumed."""
         cdef double v[CODEC_MAX_SIGNALS]
         cdef int k, status
-        if frame_id != self.estop_id:
+        if frame_id != self.estop_id or self.estop_codec is None:
             return 0
         status = self.estop_codec.decode_c(frame_id, data, dlc, v, &k)
         if status == 0:
@@ -803,7 +834,7 @@ cdef class Supervisor:
                 cause == CAUSE_NONFINITE_OUTPUT and index < 3):
             return f"J{index + 1}"
         if index < SAFETY_N_MON:
-            return INPUTS[index]
+            return self.input_names[index]
         return str(index)
 
     def _describe(self, double t_s, int kind, int cause, int index, int code, double value, double limit):
@@ -865,42 +896,52 @@ cdef class Supervisor:
     def estop_reason(self):
         """EStop Reason code (DBC table) the controller sends for the current trip, or
         None when the trip is an external E-stop (the id already carries it: one sender
-        per id) or not tripped."""
-        if self.s.state != SAFETY_TRIPPED or self.s.first_cause == CAUSE_ESTOP:
+        per id), not tripped, or the profile has no E-stop frame."""
+        if self.s.state != SAFETY_TRIPPED or self.s.first_cause == CAUSE_ESTOP or not self._estop_reasons:
             return None
         name = _ESTOP_REASON_OF.get(self.s.first_cause, "SAFETY_LIMIT")
         return self._estop_reasons.get(name, self._estop_reasons.get("SAFETY_LIMIT", 2))
+
+    def _command_frames_with(self, int word):
+        """Every control-word / setpoint frame of the profile with control word ``word``
+        and zero setpoints, as (message, values in data-signal order): control-word-only
+        frames first."""
+        out = []
+        for name, sigs, roles in sorted(self._command_frames, key=lambda f: "valve.setpoint" in f[2].values()):
+            out.append((name, tuple(word if roles.get(sg) == "valve.control_word" else 0 for sg in sigs)))
+        return out
 
     def safe_frames(self):
         """The safe-state frames, in sending order, as (DBC message name, values in
         ``Codec.signal_names`` order) for the controller's codec to encode:
 
-        1. EStop Active (reason from the cause) -- unless the trip is an external E-stop;
-           every amplifier acts on it in any NMT state (FAULT_DISABLED: fail-safe spool);
-        2. ValveControlWords DISABLED x3 (also every major cycle while tripped);
-        3. ValveSetpoints 0 A x3 (every substep while tripped);
-        4. Nmt STOP to all nodes (0): last, since a stopped node ignores PDOs.
+        1. the E-stop frame, Active (reason from the cause), in profiles that have one
+           (hdfra-e2e) -- unless the trip is an external E-stop; every amplifier acts on
+           it in any NMT state (FAULT_DISABLED: fail-safe spool);
+        2. every control-word frame DISABLED (hdfra-e2e: ValveControlWords; cia: each
+           valve's RPDO1, control word DISABLED with a zero setpoint), also every major
+           cycle while tripped;
+        3. the setpoint frames at 0 (where they are separate: every substep while tripped);
+        4. Nmt STOP to all nodes (0): last, since a stopped node ignores PDOs; a CiA 408
+           valve leaving OPERATIONAL disables its output stage (fail-safe spool).
         """
         out = []
         r = self.estop_reason()
         if r is not None:
-            out.append(("EStop", (1, r)))
-        d = self.cw_disabled
-        out.append(("ValveControlWords", (d, d, d)))
-        out.append(("ValveSetpoints", (0.0, 0.0, 0.0)))
-        out.append(("Nmt", (self._nmt_commands["STOP"], 0)))
+            out.append((self.profile.require("estop.active").message, (1, r)))
+        out.extend(self._command_frames_with(self.cw_disabled))
+        out.append((self.profile.require("nmt.command").message, (self._nmt_commands["STOP"], 0)))
         return out
 
     def rearm_frames(self):
         """Frames that prepare a re-arm (send, then wait until ``persisting()`` is empty,
-        then ``rearm()``): EStop released (if the supervisor sent one), NMT START all,
+        then ``rearm()``): the E-stop released (if the supervisor sent one), NMT START all,
         control words RESET_FAULT. Enabling (HOLD, DEVICE_MODE_ACTIVE) follows rearm()."""
         out = []
-        if self.s.trips and self.s.first_cause != CAUSE_ESTOP:
-            out.append(("EStop", (0, self._estop_reasons.get("NONE", 0))))
-        out.append(("Nmt", (self._nmt_commands["START"], 0)))
-        rf = self._cw["RESET_FAULT"]
-        out.append(("ValveControlWords", (rf, rf, rf)))
+        if self.s.trips and self.s.first_cause != CAUSE_ESTOP and self._estop_reasons:
+            out.append((self.profile.require("estop.active").message, (0, self._estop_reasons.get("NONE", 0))))
+        out.append((self.profile.require("nmt.command").message, (self._nmt_commands["START"], 0)))
+        out.extend(self._command_frames_with(self._cw["RESET_FAULT"]))
         return out
 
     def params(self):
@@ -912,7 +953,7 @@ cdef class Supervisor:
             "period_s": [p.period_s[m] for m in range(SAFETY_N_MON)],
             "period_substeps": [p.period_k[m] for m in range(SAFETY_N_MON)],
             "phase_substeps": [p.phase_k[m] for m in range(SAFETY_N_MON)],
-            "inputs": list(INPUTS), "nodes": list(self.node_names),
+            "inputs": list(self.input_names), "nodes": list(self.node_names),
             "current_limit_a": p.i_limit, "sw_active": p.sw_active,
             "sw_faults": [p.sw_fault_hold, p.sw_fault_disabled], "nmt_operational": p.nmt_operational,
         }

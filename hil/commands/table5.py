@@ -34,8 +34,12 @@ def run(args: argparse.Namespace) -> int:
     runs, results = [], {}
     bar = Progress("table5", total=len(CASES), enabled=not args.no_progress)
     on_bus = args.transport != "direct"
+    dbc = None
     if on_bus:
         os.makedirs(out_dir, exist_ok=True)
+        # the bus profile's effective DBC (node ids, SYNC as configured): the captures' contract
+        prof = ctrl.bus.profile()
+        dbc = str(prof.write_dbc(os.path.join(out_dir, f"bus_{prof.name}.dbc")))
     for i, (scen, ctl) in enumerate(CASES):
         capture = timing_log = None
         if on_bus:
@@ -63,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     print(format_bars(bars), file=stream)
     print(f"plots: {', '.join(plots)}", file=stream)
     if on_bus:
-        print(f"captures (candump .log, decode with `cantools decode can_dbc/hdfra.dbc`): "
+        print(f"captures (candump .log, decode with `cantools decode {dbc}`): "
               f"{os.path.join(out_dir, 'capture_*.log')}", file=stream)
         print(f"timing reports: {', '.join(reports)}", file=stream)
     return 0

@@ -31,7 +31,6 @@ BUS2_ENV = "HDFRA_TEST_BUS2"
 OUT_ENV = "HDFRA_VM_OUT"
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
-DBC_PATH = PROJECT_ROOT / "can_dbc" / "hdfra.dbc"
 
 
 def in_guest() -> bool:
@@ -189,7 +188,7 @@ def read_candump_log(path: str | os.PathLike) -> list[LoggedFrame]:
     return out
 
 
-def cantools_decode(path: str | os.PathLike, dbc: str | os.PathLike = DBC_PATH,
+def cantools_decode(path: str | os.PathLike, dbc: str | os.PathLike,
                     single_line: bool = True) -> str:
     """``python -m cantools decode [-s] DBC < path`` with this Python; its stdout."""
     argv = [sys.executable, "-m", "cantools", "decode"] + (["-s"] if single_line else []) + [str(dbc)]
@@ -218,26 +217,31 @@ class CaptureCheck:
                 f"{': ' + per if per else ''}")
 
 
-def check_capture(path: str | os.PathLike, db=None, dbc: str | os.PathLike = DBC_PATH) -> CaptureCheck:
-    """Check a ``candump -L`` capture against the DBC, two independent ways:
+def check_capture(path: str | os.PathLike, profile=None) -> CaptureCheck:
+    """Check a ``candump -L`` capture against a bus profile's DBC (``profile``: a
+    ``BusProfile`` as configured, or a name; None: the default), two independent ways:
 
     * ``cantools decode`` must know every frame (no "Unknown frame id");
     * the project's ``Codec`` (every endpoint, E2E state per message, in capture order)
       must accept every frame: right DLC, CRC-8 valid, alive counter advancing, values in
       range. Frames of messages without E2E are only checked for DLC and range.
     """
-    from hdfra_rt.can.codec import RX_OK, Codec
-    from hdfra_rt.can.dbc import load_dbc
+    import tempfile
 
-    db = db if db is not None else load_dbc(dbc)
+    from hdfra_rt.can.codec import RX_OK, Codec
+    from hdfra_rt.can.profile import load_profile
+
+    prof = load_profile(profile)
     frames = read_candump_log(path)
     res = CaptureCheck(frames=len(frames))
-    res.decoded_text = cantools_decode(path, dbc)
+    with tempfile.TemporaryDirectory(prefix="hdfra-dbc-") as tmp:
+        # the effective database (node ids, SYNC as configured): what cantools must know
+        res.decoded_text = cantools_decode(path, prof.write_dbc(os.path.join(tmp, f"{prof.name}.dbc")))
     decoded_lines = [ln for ln in res.decoded_text.splitlines() if " :: " in ln]
     res.unknown = [ln for ln in decoded_lines if ":: Unknown frame id" in ln]
     if len(decoded_lines) != len(frames):
         res.unknown.append(f"cantools printed {len(decoded_lines)} decoded lines for {len(frames)} frames")
-    codec = Codec(db)
+    codec = Codec(prof)
     for f in frames:
         d = codec.decode(f.frame_id, f.data)
         if d.status != RX_OK:

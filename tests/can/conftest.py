@@ -17,9 +17,11 @@ codec_mod = pytest.importorskip("hdfra_rt.can.codec", reason="compiled codec not
 
 @pytest.fixture(scope="session")
 def db():
-    from hdfra_rt.can.dbc import load_dbc
+    """The hdfra-e2e profile's database: the contract tests in this folder pin it
+    (the cia profile has its own: test_can_cia.py)."""
+    from hdfra_rt.can.profile import load_profile
 
-    return load_dbc()
+    return load_profile("hdfra-e2e").db
 
 
 @pytest.fixture(scope="session")

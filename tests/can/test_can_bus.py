@@ -10,10 +10,13 @@ import pytest
 
 from hdfra_rt.can.bus import BusStats, CAN_ERR_BUSOFF, CAN_ERR_CRTL, open_bus, parse_spec
 from hdfra_rt.can.codec import RX_OK, Codec, ControllerCodec, MeasurementBuffer
-from hdfra_rt.can.dbc import load_dbc
+from hdfra_rt.can.profile import load_profile
+from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.errors import DeviceError
 
-DB = load_dbc()
+E2E = load_profile("hdfra-e2e")   # these tests pin the E2E contract
+DB = E2E.db
+BUS = load_controller_config().bus
 
 
 def drain_until(bus, n, timeout=2.0, max_frames=64):
@@ -27,7 +30,7 @@ def drain_until(bus, n, timeout=2.0, max_frames=64):
 
 @pytest.fixture
 def pair(bus_spec):
-    ctl_codec = ControllerCodec(DB)
+    ctl_codec = ControllerCodec(E2E, bus=BUS)
     ctl = open_bus(bus_spec, rx_ids=ctl_codec.rx_ids)
     dev = open_bus(bus_spec)
     yield ctl, dev, ctl_codec
@@ -51,7 +54,7 @@ def test_unknown_interface_is_one_line_device_error():
 
 def test_frames_cross_back_to_back_and_decode_into_measurement(pair):
     ctl, dev, ctl_codec = pair
-    pres = Codec(DB, node="PressureJ2")
+    pres = Codec(E2E, node="PressureJ2")
     for k in range(5):
         assert dev.send_frame(0x1B1, pres.encode("PressureJ2", {
             "Status": 0, "PressureA": 1e6 + 500 * k, "PressureB": 2e6}))

@@ -12,9 +12,12 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from conftest import raw_range
 from hdfra_rt.can import e2e
 from hdfra_rt.can.codec import Codec, CodecError, RX_OK, RX_OUT_OF_RANGE, RX_UNKNOWN_ID
-from hdfra_rt.can.dbc import COUNTER_SIGNAL, CRC_SIGNAL, load_dbc
+from hdfra_rt.can.profile import load_profile
 
-DB = load_dbc()
+CRC_SIGNAL, COUNTER_SIGNAL = "CRC", "AliveCounter"
+
+E2E = load_profile("hdfra-e2e")   # these tests pin the E2E contract
+DB = E2E.db
 MESSAGES = sorted(DB.messages, key=lambda m: m.frame_id)
 GOLDEN = json.loads((Path(__file__).parent / "golden_frames.json").read_text())
 E2E_NAMES = (CRC_SIGNAL, COUNTER_SIGNAL)
@@ -51,7 +54,7 @@ def cantools_frame(m, values, data):
 @HSET
 @given(data=st.data())
 def test_encode_equals_cantools_and_round_trips(m, data):
-    codec_tx, codec_rx = Codec(DB), Codec(DB)
+    codec_tx, codec_rx = Codec(E2E), Codec(E2E)
     values = data.draw(on_grid(m))
     counter = data.draw(st.integers(0, 15))
     info = codec_tx.info(m.name)
@@ -75,10 +78,10 @@ def test_encode_equals_cantools_and_round_trips(m, data):
 @given(data=st.data())
 def test_rounding_of_off_grid_values_equals_cantools(m, data):
     values = data.draw(in_range(m))
-    codec = Codec(DB)
+    codec = Codec(E2E)
     frame = codec.encode(m.name, values, counter=3 if codec.info(m.name).e2e else None)
     assert frame == cantools_frame(m, values, frame)
-    dec = Codec(DB).decode(m.frame_id, frame)
+    dec = Codec(E2E).decode(m.frame_id, frame)
     assert dec.status == RX_OK
     for s in data_signals(m):
         assert abs(dec.values[s.name] - values[s.name]) <= abs(s.scale) / 2 * (1 + 1e-9)
@@ -87,7 +90,7 @@ def test_rounding_of_off_grid_values_equals_cantools(m, data):
 @pytest.mark.parametrize("g", GOLDEN, ids=lambda g: g["name"])
 def test_golden_frames(g):
     m = DB.get_message_by_name(g["name"])
-    codec = Codec(DB)
+    codec = Codec(E2E)
     frame = codec.encode(g["name"], g["values"], counter=g["counter"])
     assert frame.hex().upper() == g["hex"]
     # cantools agrees on the same bytes, and the CRC matches the reference E2E module
@@ -95,13 +98,13 @@ def test_golden_frames(g):
     if g["counter"] is not None:
         crc_byte = m.get_signal_by_name(CRC_SIGNAL).start // 8
         assert frame[crc_byte] == e2e.e2e_crc(g["id"], frame, crc_byte)
-    dec = Codec(DB).decode(g["id"], bytes.fromhex(g["hex"]))
+    dec = Codec(E2E).decode(g["id"], bytes.fromhex(g["hex"]))
     assert dec.status == RX_OK and dec.values == pytest.approx(g["values"], rel=0, abs=0)
 
 
 def test_golden_values_by_hand():
     """A few frames decoded by hand from the DBC layout (little endian, CANopen)."""
-    codec = Codec(DB)
+    codec = Codec(E2E)
     sp = codec.encode("ValveSetpoints", {"CurrentJ1": 0.075, "CurrentJ2": -0.06, "CurrentJ3": 0.0},
                       counter=5)
     assert sp[1] == 0x05 and sp[2:4] == (7500).to_bytes(2, "little")
@@ -112,20 +115,20 @@ def test_golden_values_by_hand():
 
 
 def test_alive_counter_advances_per_transmission_and_wraps():
-    codec = Codec(DB, node="PressureJ2")
+    codec = Codec(E2E, node="PressureJ2")
     counters = [codec.encode("PressureJ2", {"Status": 0, "PressureA": 1e6, "PressureB": 2e6})[1] & 0xF
                 for _ in range(18)]
     assert counters == [i % 16 for i in range(18)]
 
 
 def test_explicit_counter_does_not_move_the_endpoint_counter():
-    codec = Codec(DB)
+    codec = Codec(E2E)
     codec.encode("StrainL3", {"Status": 0, "Strain1": 0, "Strain2": 0}, counter=9)
     assert codec.next_counter("StrainL3") == 0
 
 
 def test_encode_rejects_out_of_range_and_nan_without_sending():
-    codec = Codec(DB)
+    codec = Codec(E2E)
     for bad in (0.1000001 + 1e-5, -0.2, math.nan, math.inf):
         with pytest.raises(CodecError) as exc:
             codec.encode("ValveSetpoints", {"CurrentJ1": bad, "CurrentJ2": 0, "CurrentJ3": 0})
@@ -138,7 +141,7 @@ def test_encode_rejects_out_of_range_and_nan_without_sending():
 def test_encode_into_is_non_raising():
     import numpy as np
 
-    codec = Codec(DB)
+    codec = Codec(E2E)
     out = np.zeros(8, dtype=np.uint8)
     k = codec.index("ValveSetpoints")
     assert codec.encode_into(k, np.array([0.5, 0.0, 0.0]), out) == RX_OUT_OF_RANGE
@@ -147,8 +150,8 @@ def test_encode_into_is_non_raising():
 
 
 def test_endpoint_only_sends_its_own_frames():
-    dev = Codec(DB, node="EncoderJ1")
-    assert set(dev.tx_names) == {"EncoderJ1", "HeartbeatEncoderJ1", "EmcyEncoderJ1"}
+    dev = Codec(E2E, node="EncoderJ1")
+    assert set(dev.tx_names) == {"EncoderJ1", "HeartbeatEncoderJ1", "EmcyEncoderJ1", "SdoTxEncoderJ1"}
     assert "Sync" in dev.rx_names and "ValveSetpoints" not in dev.rx_names
     with pytest.raises(CodecError):
         dev.encode("EncoderJ2", {"Status": 0, "Position": 0.0})
@@ -162,7 +165,7 @@ def test_unsupported_dbc_fails_at_construction(tmp_path):
                         " SG_ CRC : 0|7@1+ (1,0) [0|127] \"\" Controller\n SG_ AliveCounter : 8|4@1+ (1,0) [0|15] \"\" Controller\n SG_ Status : 12|4@1+ (1,0) [0|2]", 1)
     bad.write_text(text)
     with pytest.raises(ValueError, match="CRC"):
-        Codec(str(bad))
+        Codec(str(bad), e2e=E2E.e2e)
 
 
 def test_big_endian_signals_are_supported_like_cantools():

@@ -7,20 +7,23 @@ import pytest
 
 from hdfra_rt.can.codec import (FRESH_BITS, RX_OK, RX_OUT_OF_RANGE, Codec, CommandBuffer,
                                 ControllerCodec, MeasurementBuffer)
-from hdfra_rt.can.dbc import load_dbc
+from hdfra_rt.can.profile import load_profile
+from hdfra_rt.config.controller import load_controller_config
 
-DB = load_dbc()
+E2E = load_profile("hdfra-e2e")   # these tests pin the E2E contract
+DB = E2E.db
+BUS = load_controller_config().bus
 J = ("J1", "J2", "J3")
 
 
 @pytest.fixture
 def ctl():
-    return ControllerCodec(DB)
+    return ControllerCodec(E2E, bus=BUS)
 
 
 @pytest.fixture
 def devices():
-    return {n.name: Codec(DB, node=n.name) for n in DB.nodes if n.name != "Controller"}
+    return {n.name: Codec(E2E, node=n.name) for n in DB.nodes if n.name != "Controller"}
 
 
 def test_sensor_frames_land_in_their_measurement_fields(ctl, devices):
@@ -74,33 +77,33 @@ def test_sensor_status_and_node_health(ctl, devices):
 
 def test_encode_command_equals_cantools_and_device_decodes_it(ctl):
     cmd = CommandBuffer([0.0123, -0.1, 0.1], [7, 7, 3])
-    st, frame = ctl.encode_setpoints_py(cmd)
+    st, frame = ctl.encode_frame_py(ctl.tx_frame_index("ValveSetpoints"), cmd)
     assert st == RX_OK
     m = DB.get_message_by_name("ValveSetpoints")
     ref = m.decode(frame, decode_choices=False)
     assert (ref["CurrentJ1"], ref["CurrentJ2"], ref["CurrentJ3"]) == (0.0123, -0.1, 0.1)
-    valve = Codec(DB, node="ValveJ2")
+    valve = Codec(E2E, node="ValveJ2")
     d = valve.decode(0x210, frame)
     assert d.status == RX_OK and d.values["CurrentJ2"] == -0.1
-    st, cw = ctl.encode_control_words_py(cmd)
+    st, cw = ctl.encode_frame_py(ctl.tx_frame_index("ValveControlWords"), cmd)
     assert valve.decode(0x310, cw).values == {"ControlWordJ1": 7, "ControlWordJ2": 7, "ControlWordJ3": 3}
 
 
 def test_command_counters_advance_per_frame(ctl):
     cmd = CommandBuffer()
-    frames = [ctl.encode_setpoints_py(cmd)[1] for _ in range(3)]
+    frames = [ctl.encode_frame_py(ctl.tx_frame_index("ValveSetpoints"), cmd)[1] for _ in range(3)]
     assert [f[1] & 0xF for f in frames] == [0, 1, 2]
 
 
 def test_saturation_is_the_loops_job_the_codec_refuses(ctl):
     cmd = CommandBuffer([0.2, 0.0, 0.0])
-    assert ctl.encode_setpoints_py(cmd) == (RX_OUT_OF_RANGE, None)
+    assert ctl.encode_frame_py(ctl.tx_frame_index("ValveSetpoints"), cmd) == (RX_OUT_OF_RANGE, None)
     cmd.set([math.nan, 0.0, 0.0])
-    assert ctl.encode_setpoints_py(cmd) == (RX_OUT_OF_RANGE, None)
+    assert ctl.encode_frame_py(ctl.tx_frame_index("ValveSetpoints"), cmd) == (RX_OUT_OF_RANGE, None)
 
 
 def test_sync_heartbeat_estop_frames(ctl):
-    dev = Codec(DB, node="ValveJ1")
+    dev = Codec(E2E, node="ValveJ1")
     st, sync = ctl.encode_sync_py(17)
     assert sync == b"\x11" and dev.decode(0x080, sync).values == {"SyncCounter": 17}
     assert ctl.encode_sync_py(0)[0] == RX_OUT_OF_RANGE          # CiA 301 counter is 1..240

@@ -1,4 +1,5 @@
-"""The DBC is the contract: CANopen ids, nodes, E2E on every cyclic frame, ranges, tables."""
+"""The hdfra-e2e profile's DBC is the contract: CANopen ids, nodes, E2E on every cyclic
+frame, ranges, tables (the cia profile's: test_can_cia.py)."""
 from __future__ import annotations
 
 import subprocess
@@ -6,13 +7,15 @@ import sys
 
 import pytest
 
-from hdfra_rt.can.dbc import COUNTER_SIGNAL, CRC_SIGNAL, DBC_PATH, node_ids
-from hdfra_rt.can.schedule import DEFAULT_ENTRIES
+from hdfra_rt.can.dbc import E2E_DBC_PATH as DBC_PATH, node_ids
+from hdfra_rt.can.profile import load_profile
+
+CRC_SIGNAL, COUNTER_SIGNAL = "CRC", "AliveCounter"
 
 NODE_IDS = {"Controller": 0x01, "ValveJ1": 0x10, "ValveJ2": 0x11, "ValveJ3": 0x12,
             "EncoderJ1": 0x20, "EncoderJ2": 0x21, "EncoderJ3": 0x22,
             "PressureJ1": 0x30, "PressureJ2": 0x31, "PressureJ3": 0x32, "StrainL3": 0x40}
-CYCLIC = {e.message for e in DEFAULT_ENTRIES}
+CYCLIC = {e.message for e in load_profile("hdfra-e2e").schedule_entries()}
 # CiA 301 fixed layouts: SYNC (DLC 1 counter) is cyclic but cannot carry a CRC
 FIXED_LAYOUT = {"Sync"}
 
@@ -21,7 +24,8 @@ def test_parses_strictly_with_cantools(db):
     import cantools
 
     again = cantools.database.load_file(str(DBC_PATH), strict=True)
-    assert len(again.messages) == len(db.messages) == 36
+    # 36 process, service and health messages + an SDO request and response per device
+    assert len(again.messages) == len(db.messages) == 36 + 20
 
 
 def test_nodes_carry_their_canopen_node_ids(db):

@@ -10,21 +10,26 @@ from hypothesis import HealthCheck, example, given, settings, strategies as st
 from hdfra_rt.can.codec import (REASONS, RX_BAD_CRC, RX_COUNTER_JUMP, RX_OK, RX_OUT_OF_RANGE,
                                 RX_REPEATED_COUNTER, RX_UNKNOWN_ID, RX_WRONG_DLC, Codec,
                                 ControllerCodec, MeasurementBuffer)
-from hdfra_rt.can.dbc import CRC_SIGNAL, load_dbc
+from hdfra_rt.can.profile import load_profile
+from hdfra_rt.config.controller import load_controller_config
+
+CRC_SIGNAL = "CRC"
 from hdfra_rt.can.e2e import protect
 
-DB = load_dbc()
+E2E = load_profile("hdfra-e2e")   # these tests pin the E2E contract
+DB = E2E.db
+BUS = load_controller_config().bus
 PRESSURE = {"Status": 0, "PressureA": 5e6, "PressureB": 7e6}
 
 
 @pytest.fixture
 def dev():
-    return Codec(DB, node="PressureJ1")
+    return Codec(E2E, node="PressureJ1")
 
 
 @pytest.fixture
 def ctl():
-    return ControllerCodec(DB)
+    return ControllerCodec(E2E, bus=BUS)
 
 
 def frame(dev, counter=None, **over):
@@ -72,7 +77,7 @@ def test_bad_crc_rejected(dev, ctl):
 
 def test_frame_of_another_id_fails_the_crc(ctl):
     """Same payload replayed under another id: the data ID makes the CRC differ."""
-    p2 = Codec(DB).encode("PressureJ2", PRESSURE, counter=1)
+    p2 = Codec(E2E).encode("PressureJ2", PRESSURE, counter=1)
     assert ctl.decode(0x1B0, p2).status == RX_BAD_CRC
 
 
@@ -93,16 +98,16 @@ def test_counter_jump_rejected_then_resynchronised(dev, ctl):
 
 
 def test_counter_state_is_per_receiver_and_per_message(dev):
-    a, b = ControllerCodec(DB), ControllerCodec(DB)
+    a, b = ControllerCodec(E2E, bus=BUS), ControllerCodec(E2E, bus=BUS)
     f = frame(dev, counter=3)
     assert a.decode(0x1B0, f).status == RX_OK
     assert b.decode(0x1B0, f).status == RX_OK          # b has its own state
-    p2 = Codec(DB).encode("PressureJ2", PRESSURE, counter=3)
+    p2 = Codec(E2E).encode("PressureJ2", PRESSURE, counter=3)
     assert a.decode(0x1B1, p2).status == RX_OK         # another id, its own counter
 
 
 def test_strict_max_delta(dev):
-    ctl = ControllerCodec(DB, max_delta_counter=1)
+    ctl = ControllerCodec(E2E, max_delta_counter=1)
     assert ctl.decode(0x1B0, frame(dev, counter=0)).status == RX_OK
     assert ctl.decode(0x1B0, frame(dev, counter=2)).status == RX_COUNTER_JUMP
 
@@ -149,8 +154,8 @@ IDS = sorted(m.frame_id for m in DB.messages)
 @given(st.one_of(st.sampled_from(IDS), st.integers(0, 0x7FF), st.integers(-5, 1 << 30)),
        st.binary(min_size=0, max_size=12))
 def test_fuzz_random_bytes_never_crash_the_decoder(frame_id, data):
-    gen = Codec(DB)
-    ctl = ControllerCodec(DB)
+    gen = Codec(E2E)
+    ctl = ControllerCodec(E2E, bus=BUS)
     buf = MeasurementBuffer()
     d = gen.decode(frame_id, data)
     assert d.status in range(len(REASONS))
@@ -171,7 +176,7 @@ def test_fuzz_random_bytes_never_crash_the_decoder(frame_id, data):
                 used |= ((1 << sig.length) - 1) << sig.start
         mask = used.to_bytes(8, "little")[: len(data)]
         assert bytes(a & b for a, b in zip(again, mask)) == bytes(a & b for a, b in zip(data, mask))
-        d2 = Codec(DB).decode(frame_id, again)        # a fresh receiver: the counter is new
+        d2 = Codec(E2E).decode(frame_id, again)        # a fresh receiver: the counter is new
         assert d2.status == RX_OK and d2.values == d.values
         for v in d.values.values():
             assert math.isfinite(v)
@@ -182,7 +187,7 @@ def test_fuzz_every_id_with_every_length(fid):
     import random
 
     rng = random.Random(fid)
-    ctl = ControllerCodec(DB)
+    ctl = ControllerCodec(E2E, bus=BUS)
     buf = MeasurementBuffer()
     for n in range(0, 10):
         for _ in range(200):

@@ -1,4 +1,4 @@
-"""The bus schedule and its load: the default stays at or below 50 % at 1 Mbit/s."""
+"""The bus schedules and their load: each profile's stays at or below 50 % at 1 Mbit/s."""
 from __future__ import annotations
 
 import json
@@ -7,8 +7,13 @@ import sys
 
 import pytest
 
+from hdfra_rt.can.profile import load_profile
 from hdfra_rt.can.schedule import SYNC_COUNTER_OVERFLOW, Entry, Schedule, default_schedule, stuffed_bits
 from hdfra_rt.errors import ConfigError
+
+E2E = load_profile("hdfra-e2e")
+CIA = load_profile("cia").configured(sync_counter_overflow=240)    # as the shipped [bus] sets it up
+CIA_PLAIN = load_profile("cia")                                     # SYNC without counter
 
 
 def test_worst_case_stuffed_frame_lengths():
@@ -16,33 +21,51 @@ def test_worst_case_stuffed_frame_lengths():
     assert [stuffed_bits(n) for n in range(9)] == [55, 65, 75, 85, 95, 105, 115, 125, 135]
 
 
-def test_default_schedule_within_budget_at_1mbit():
-    rep = default_schedule().report()
+@pytest.mark.parametrize("prof,frames", [(E2E, 4570.0), (CIA, 5060.0)], ids=["hdfra-e2e", "cia"])
+def test_each_profile_schedule_within_budget_at_1mbit(prof, frames):
+    rep = prof.schedule().report()
     assert rep["load_1mbit"] <= 0.50
     assert rep["load_500kbit"] == pytest.approx(2 * rep["load_1mbit"])
-    assert rep["frames_per_s"] == pytest.approx(4570.0)
+    assert rep["frames_per_s"] == pytest.approx(frames)
     # the busiest substep fits its 1 ms window at 1 Mbit/s
     assert rep["peak_substep"]["fraction_of_substep_1mbit"] < 1.0
 
 
+def test_without_a_sync_counter_the_tpdos_of_a_period_share_a_sync():
+    """CiA 301: without a counter a device sends on every n-th SYNC since NMT START, so the
+    phases the profile asks for cannot be kept; the peak substep then overflows its 1 ms
+    at 1 Mbit/s (why the shipped [bus] turns the counter on)."""
+    s = CIA_PLAIN.schedule()
+    assert not s.sync_counter
+    assert s.entry("EncoderJ1").phase == 9 and s.configured_phase["EncoderJ1"] == 1
+    assert s.transmission("EncoderJ1") == (10, None)
+    assert CIA.schedule().transmission("EncoderJ1") == (10, 2)           # SYNC start value = phase + 1
+    assert s.report()["peak_substep"]["fraction_of_substep_1mbit"] > 1.0
+    assert s.report()["load_1mbit"] == pytest.approx(CIA.schedule().report()["load_1mbit"] - 10 / 1e3, abs=1e-3)
+
+
 def test_every_fast_quantity_rate():
-    s = default_schedule()
+    s = E2E.schedule()
     rate = {e.message: s.rate_hz(e) for e in s.entries}
     assert rate["Sync"] == rate["ValveSetpoints"] == 1000.0            # every substep
     assert rate["PressureJ1"] == rate["StrainL3"] == 500.0
     assert rate["EncoderJ3"] == 100.0 and rate["ValveStatusJ2"] == 50.0
     assert rate["HeartbeatValveJ1"] == 10.0
+    c = CIA.schedule()
+    rate = {e.message: c.rate_hz(e) for e in c.entries}
+    assert rate["Sync"] == 1000.0 and rate["ValveCommandJ3"] == 500.0    # one RPDO1 per valve
+    assert rate["PressureJ1"] == rate["StrainL3"] == 500.0 and rate["EncoderJ3"] == 100.0
 
 
 def test_ids_and_lengths_come_from_the_dbc(db):
-    rows = {r["message"]: r for r in default_schedule(db=db).rows()}
+    rows = {r["message"]: r for r in E2E.schedule().rows()}
     for name, r in rows.items():
         m = db.get_message_by_name(name)
         assert (r["id"], r["dlc"]) == (m.frame_id, m.length)
 
 
 def test_devices_derive_their_phase_from_the_sync_counter():
-    s = default_schedule()
+    s = E2E.schedule()
     for k in range(2 * SYNC_COUNTER_OVERFLOW):
         counter = k % SYNC_COUNTER_OVERFLOW + 1
         for e in s.entries:
@@ -56,6 +79,8 @@ def test_devices_derive_their_phase_from_the_sync_counter():
 def test_bad_schedules_are_config_errors(db):
     with pytest.raises(ConfigError, match="substeps"):
         default_schedule(substeps=0)
+    with pytest.raises(ConfigError, match="database"):
+        Schedule((Entry("Sync", "loop", 1),))
     with pytest.raises(ConfigError, match="no such message"):
         Schedule((Entry("Nope", "loop", 1),), db=db)
     with pytest.raises(ConfigError, match="does not divide"):
@@ -66,13 +91,25 @@ def test_bad_schedules_are_config_errors(db):
 
 def test_bus_load_cli_prints_and_writes_json(tmp_path):
     path = tmp_path / "load.json"
-    r = subprocess.run([sys.executable, "-m", "hdfra_rt", "bus-load", "--bitrate", "250000",
-                        "--json", str(path)], capture_output=True, text=True, check=True)
+    r = subprocess.run([sys.executable, "-m", "hdfra_rt", "bus-load", "--bus-profile", "hdfra-e2e",
+                        "--bitrate", "250000", "--json", str(path)], capture_output=True, text=True, check=True)
     assert "bus load at 1 Mbit/s:    49.55 %" in r.stdout and "OK" in r.stdout
     assert "bus load at 500 kbit/s:  99.09 %" in r.stdout
     rep = json.loads(path.read_text())
-    assert set(rep) >= {"frames_per_s", "load_1mbit", "load_500kbit"}
+    assert set(rep) >= {"frames_per_s", "load_1mbit", "load_500kbit", "profile", "profiles"}
+    assert rep["profile"] == "hdfra-e2e"
     assert rep["load_1mbit"] <= 0.5 and rep["load_at_bitrate"] == pytest.approx(4 * rep["load_1mbit"])
+    # every profile side by side, the default (cia) included
+    assert set(rep["profiles"]) == {"cia", "hdfra-e2e"}
+    assert rep["profiles"]["hdfra-e2e"]["load_1mbit"] == rep["load_1mbit"]
+    assert rep["profiles"]["cia"]["load_1mbit"] == pytest.approx(0.4474) and rep["profiles"]["cia"]["within_budget_1mbit"]
+
+
+def test_bus_load_defaults_to_the_configured_profile():
+    r = subprocess.run([sys.executable, "-m", "hdfra_rt", "bus-load", "--json", "-", "--quiet"],
+                       capture_output=True, text=True, check=True)
+    rep = json.loads(r.stdout)
+    assert rep["profile"] == "cia" and rep["sync_counter_overflow"] == 240 and rep["frames_per_s"] == 5060.0
 
 
 def test_bus_load_cli_error_is_one_line():

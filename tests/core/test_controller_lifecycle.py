@@ -173,7 +173,9 @@ def test_currents_never_exceed_the_limit(impl, name, seq, i_max, offset):
     """Whatever the measurements (arbitrary angles, pressures, strains, fresh masks) and
     the reference, every current is finite and within +-limits.valve_current_max_a, and
     a current at the limit is reported as CTRL_SATURATED."""
-    cfg = load_controller_config(overrides={"limits.valve_current_max_a": i_max})
+    # the valve characteristic (cia: the current of a 100 % setpoint) must hold the limit
+    cfg = load_controller_config(overrides={"limits.valve_current_max_a": i_max,
+                                            "bus.valve_full_scale_current_a": max(i_max, 0.025)})
     c = IMPLS[impl](name, cfg)
     table = rest_table((0.0, 0.0, 0.0), n=30)
     table[:, :, 0] += offset

@@ -1,6 +1,8 @@
-"""Synthetic nominal CAN traffic for the supervisor tests: the default schedule's device
+"""Synthetic nominal CAN traffic for the supervisor tests: the hdfra-e2e profile's device
 frames (E2E-protected, encoded by a compiled Codec), decoded by the controller's
-ControllerCodec into a Measurement, then one supervisor check per 1 ms substep.
+ControllerCodec into a Measurement, then one supervisor check per 1 ms substep. These
+tests pin the supervisor on the E2E contract (its counters, CRC and E-stop frame); the
+cia profile's own cases are in test_supervisor_cia.py.
 
 Signals follow the paper's trajectory scale (J1 sin(2t), J2 0.8 sin(1.5t), J3
 0.3 sin(1.2t)), pressures 8..14 MPa with 2 kPa noise, strains at 1e-4, valves
@@ -13,21 +15,23 @@ import math
 import random
 
 from hdfra_rt.can.codec import Codec, CommandBuffer, ControllerCodec, MeasurementBuffer
-from hdfra_rt.can.dbc import load_dbc
+from hdfra_rt.can.profile import load_profile
+from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.safety.supervisor import SAFETY_TRIPPED, Supervisor
 
 DT = 0.001
 JOINTS = ("J1", "J2", "J3")
 NODES = ("ValveJ1", "ValveJ2", "ValveJ3", "EncoderJ1", "EncoderJ2", "EncoderJ3",
          "PressureJ1", "PressureJ2", "PressureJ3", "StrainL3")
-_DB = None
+BUS = load_controller_config().bus
+
+
+def profile():
+    return load_profile("hdfra-e2e")
 
 
 def db():
-    global _DB
-    if _DB is None:
-        _DB = load_dbc()
-    return _DB
+    return profile().db
 
 
 def frame_sender(frame_id: int) -> str:
@@ -37,8 +41,8 @@ def frame_sender(frame_id: int) -> str:
 class Traffic:
     def __init__(self, config=None, *, seed: int = 0, drop: float = 0.0, arm_at: float = 0.05,
                  current_limit_a=None, amplitude=(1.0, 0.8, 0.3), freq=(2.0, 1.5, 1.2)):
-        self.tx = Codec(db())
-        self.rx = ControllerCodec(db())
+        self.tx = Codec(profile())
+        self.rx = ControllerCodec(profile(), bus=BUS)
         self.sup = Supervisor(config, codec=self.rx, current_limit_a=current_limit_a)
         self.meas = MeasurementBuffer()
         self.cmd = CommandBuffer()

@@ -4,9 +4,9 @@ import pytest
 from hdfra_rt.can.codec import Codec, ControllerCodec
 from hil.faults import ErrorFrame, FaultInjector, FaultyBus, send_frames
 
-from .synth import db
+from .synth import db, profile, BUS
 
-C = Codec(db())
+C = Codec(profile())
 
 
 def sync_frames(n):
@@ -20,7 +20,7 @@ def sync_frames(n):
 
 
 def run(specs, n_syncs=200, seed=0, dt=0.001):
-    inj = FaultInjector(specs, seed, substep_s=dt)
+    inj = FaultInjector(specs, seed, profile=profile(), substep_s=dt)
     got = []
     for n in range(n_syncs):
         t = n * dt
@@ -80,7 +80,7 @@ def test_delay_one_id_only():
 def test_duplicate_rejected_as_repeated_counter():
     _, got = run(["duplicate:PressureJ1@0.1s"])
     assert got[150][0] == got[150][1]
-    rx = ControllerCodec()
+    rx = ControllerCodec(profile(), bus=BUS)
     from hdfra_rt.can.codec import RX_REPEATED_COUNTER, MeasurementBuffer
     m = MeasurementBuffer()
     assert [rx.decode_to(m, *f) for f in got[150][:2]] == [0, RX_REPEATED_COUNTER]
@@ -95,7 +95,7 @@ def test_reorder_swaps_behind_next_frame_of_same_id():
 def test_crc_corruption_rejected():
     _, got = run(["crc:PressureJ1@0.1s"])
     from hdfra_rt.can.codec import RX_BAD_CRC, MeasurementBuffer
-    rx = ControllerCodec()
+    rx = ControllerCodec(profile(), bus=BUS)
     assert rx.decode_to(MeasurementBuffer(), *got[120][0]) == RX_BAD_CRC
     assert rx.decode_to(MeasurementBuffer(), *got[50][0]) == 0
 
@@ -103,7 +103,7 @@ def test_crc_corruption_rejected():
 def test_stuck_counter_valid_crc_repeated_counter():
     from hdfra_rt.can.codec import RX_REPEATED_COUNTER, MeasurementBuffer
     _, got = run(["stuck-counter:PressureJ1@0.1s"])
-    rx = ControllerCodec()
+    rx = ControllerCodec(profile(), bus=BUS)
     m = MeasurementBuffer()
     status = [rx.decode_to(m, *g[0]) for g in got[95:110]]
     assert status[:5] == [0] * 5

@@ -1,8 +1,11 @@
-"""Fault specifications: the grammar, good and bad specs (one-line UserError)."""
+"""Fault specifications: the grammar, good and bad specs (one-line UserError), against
+the hdfra-e2e profile (E2E faults) and the cia profile (no CRC, no counter, no E-stop frame)."""
 import pytest
 
 from hdfra_rt.errors import UserError
 from hil.faults import KINDS, parse_fault, parse_faults
+
+E2E = "hdfra-e2e"
 
 
 @pytest.mark.parametrize("spec, kind, onset, duration, prob, target", [
@@ -33,7 +36,7 @@ from hil.faults import KINDS, parse_fault, parse_faults
     ("kill-controller@2s", "kill-controller", 2.0, None, None, None),
 ])
 def test_good_specs(spec, kind, onset, duration, prob, target):
-    f = parse_fault(spec)
+    f = parse_fault(spec, E2E)
     assert (f.kind, f.onset_s, f.duration_s, f.probability, f.target) == pytest.approx(
         (kind, onset, duration, prob, target)) if prob else (kind, onset, duration, prob, target) == \
         (f.kind, f.onset_s, f.duration_s, f.probability, f.target)
@@ -41,8 +44,8 @@ def test_good_specs(spec, kind, onset, duration, prob, target):
 
 
 def test_node_silence_covers_every_frame_of_the_node():
-    f = parse_fault("node-silence:EncoderJ1@1s")
-    assert set(f.frame_ids) == {0x0A0, 0x1A0, 0x720}
+    f = parse_fault("node-silence:EncoderJ1@1s", E2E)
+    assert set(f.frame_ids) == {0x0A0, 0x1A0, 0x5A0, 0x720}       # EMCY, TPDO1, SDO answers, heartbeat
 
 
 @pytest.mark.parametrize("spec, words", [
@@ -75,10 +78,29 @@ def test_node_silence_covers_every_frame_of_the_node():
 ])
 def test_bad_specs_one_line_naming_the_spec(spec, words):
     with pytest.raises(UserError) as ei:
-        parse_fault(spec)
+        parse_fault(spec, E2E)
     msg = str(ei.value)
     assert "\n" not in msg and words in msg
     assert repr(spec.strip() if spec else spec) in msg or spec == ""
+
+
+@pytest.mark.parametrize("spec, words", [
+    ("crc:0.01", "has no E2E CRC"),
+    ("crc:PressureJ1@2s", "has no E2E CRC"),
+    ("stuck-counter:EncoderJ3@2s", "no alive counter"),
+    ("estop@2s,reason=OPERATOR", "no E-stop frame"),
+    ("drop:ValveCommandJ2@2s", "sent by the controller"),
+])
+def test_e2e_faults_are_refused_on_the_cia_profile(spec, words):
+    with pytest.raises(UserError) as ei:
+        parse_fault(spec, "cia")
+    assert "\n" not in str(ei.value) and words in str(ei.value)
+
+
+def test_cia_faults_target_the_standard_frames():
+    assert parse_fault("drop:EncoderJ2@2s", "cia").frame_ids == (0x1A1,)
+    assert parse_fault("estop@2s", "cia").kind == "estop"
+    assert set(parse_fault("node-silence:ValveJ1@1s", "cia").frame_ids) == {0x090, 0x190, 0x590, 0x710}
 
 
 def test_parse_faults_list_and_kinds():

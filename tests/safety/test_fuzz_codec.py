@@ -12,12 +12,12 @@ from hdfra_rt.can.codec import (REASONS, Codec, CodecError, CommandBuffer, Contr
                                 MeasurementBuffer)
 from hdfra_rt.safety.supervisor import Supervisor
 
-from .synth import db
+from .synth import db, profile, BUS
 
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-GENERIC = Codec(db())
-CTRL = ControllerCodec(db())
-SUP = Supervisor(codec=ControllerCodec(db()))
+GENERIC = Codec(profile())
+CTRL = ControllerCodec(profile(), bus=BUS)
+SUP = Supervisor(codec=ControllerCodec(profile(), bus=BUS))
 IDS = [m.frame_id for m in db().messages]
 ids = st.one_of(st.sampled_from(IDS), st.integers(-5, 5000), st.integers(-2**63, 2**63 - 1))
 payloads = st.binary(max_size=12)
@@ -76,7 +76,7 @@ def test_encode_only_codec_error(name, data):
         assert exc.reason == "out_of_range"
         return
     assert len(out) == GENERIC.info(name).dlc
-    d = Codec(db()).decode(GENERIC.frame_id(name), out)
+    d = Codec(profile()).decode(GENERIC.frame_id(name), out)
     assert d.status == 0 or d.reason == "counter_jump"
 
 
@@ -93,5 +93,5 @@ def test_encode_into_never_raises(index, values, size):
        words=st.lists(st.integers(0, 65535), min_size=3, max_size=3))
 def test_controller_encode_paths_return_status(currents, words):
     cmd = CommandBuffer([float(c) for c in currents], words)
-    for status, out in (CTRL.encode_setpoints_py(cmd), CTRL.encode_control_words_py(cmd)):
+    for status, out in (CTRL.encode_frame_py(0, cmd), CTRL.encode_frame_py(1, cmd)):
         assert status in statuses and (out is None) == (status != 0)

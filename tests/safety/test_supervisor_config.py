@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from .synth import BUS, profile
 from hdfra_rt.errors import ConfigError
 from hdfra_rt.safety.config import DEFAULT_SAFETY_FILE, SAFETY_SCHEMA, load_safety_config
 from hdfra_rt.safety.supervisor import CTRL_BITS, Supervisor
@@ -44,7 +45,7 @@ def test_timeout_not_above_period_refused(tmp_path):
     f = tmp_path / "s.toml"
     f.write_text("[timeouts]\nencoder_s = 0.01\n")
     with pytest.raises(ConfigError, match="timeouts.encoder_s.*period"):
-        Supervisor(str(f))
+        Supervisor(str(f), profile=profile())
 
 
 def test_ctrl_bits_match_the_controllers_pxd():
@@ -54,11 +55,11 @@ def test_ctrl_bits_match_the_controllers_pxd():
 
 
 def test_periods_come_from_the_schedule():
-    p = Supervisor().params()
+    p = Supervisor(profile=profile()).params()
     assert p["period_s"][:3] == [pytest.approx(0.01)] * 3
     assert p["period_s"][3] == pytest.approx(0.002)
     assert p["period_s"][7] == pytest.approx(0.02)
-    p5 = Supervisor(substeps=5, major_period_s=0.01, config=load_safety_config(
+    p5 = Supervisor(profile=profile(), substeps=5, major_period_s=0.01, config=load_safety_config(
         overrides={"timeouts.pressure_s": 0.02, "timeouts.pressure_lossy_s": 0.02,
                    "timeouts.strain_s": 0.02, "timeouts.strain_lossy_s": 0.02})).params()
     assert p5["period_s"][3] == pytest.approx(0.004)

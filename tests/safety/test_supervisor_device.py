@@ -5,7 +5,7 @@ import pytest
 from hdfra_rt.can.codec import Codec
 from hdfra_rt.safety.supervisor import SAFETY_TRIPPED
 
-from .synth import Traffic, db, trip_delay
+from .synth import Traffic, db, trip_delay, profile
 
 SW = {str(v): int(k) for k, v in db().get_message_by_name("ValveStatusJ1").get_signal_by_name("StatusWord").choices.items()}
 
@@ -50,7 +50,7 @@ def test_emcy_error_reset_does_not_trip():
 
 def test_estop_frame_trips_and_blocks_rearm_until_released():
     tr = Traffic()
-    c = Codec(db())
+    c = Codec(profile())
     estop = c.frame_id("EStop")
     pending = []
 
@@ -75,7 +75,7 @@ def test_estop_frame_trips_and_blocks_rearm_until_released():
 def test_corrupted_estop_frame_counts_as_integrity_error():
     tr = Traffic()
     tr.run(1.0)
-    bad = bytearray(Codec(db()).encode("EStop", (1, 1)))
+    bad = bytearray(Codec(profile()).encode("EStop", (1, 1)))
     bad[2] ^= 0x01
     assert tr.sup.on_frame_py(0x101, bytes(bad), tr.t)
     assert not tr.sup.estop_active

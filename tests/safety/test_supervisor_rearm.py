@@ -8,7 +8,7 @@ from hdfra_rt.can.codec import CommandBuffer, ControllerCodec, MeasurementBuffer
 from hdfra_rt.safety.supervisor import (CAUSE_EXTERNAL, SAFETY_ARMED, SAFETY_INACTIVE, SAFETY_TRIPPED,
                                         Supervisor)
 
-from .synth import Traffic, db
+from .synth import Traffic, db, profile, BUS
 
 
 def _value(msg, sig, name):
@@ -35,7 +35,7 @@ def test_safe_frames_order_and_encodable():
     assert [n for n, _ in frames] == ["EStop", "ValveControlWords", "ValveSetpoints", "Nmt"]
     assert frames[0][1] == (1, _value("EStop", "Reason", "WATCHDOG"))
     assert frames[3][1] == (_value("Nmt", "Command", "STOP"), 0)
-    cc = ControllerCodec()
+    cc = ControllerCodec(profile(), bus=BUS)
     for name, values in frames + tr.sup.rearm_frames():
         assert len(cc.encode(name, values)) == cc.info(name).dlc
 
@@ -112,7 +112,7 @@ def test_manual_trip():
 
 
 def test_event_ring_overflow_counts_drops():
-    sup = Supervisor(db=db())
+    sup = Supervisor(profile=profile())
     m = MeasurementBuffer()
     for i in range(600):                   # alternate lossy on/off events cheaply: not needed;
         sup.trip("x", i * 0.001)           # INACTIVE: no events
@@ -131,13 +131,13 @@ def test_event_ring_overflow_counts_drops():
 
 
 def test_no_codec_python_inputs():
-    sup = Supervisor()
+    sup = Supervisor(profile=profile())
     with pytest.raises(KeyError):
         sup.on_heartbeat_py("Nope", 5)
-    sup2 = Supervisor(codec=ControllerCodec())
+    sup2 = Supervisor(codec=ControllerCodec(profile(), bus=BUS))
     with pytest.raises(RuntimeError):
         sup2.on_emcy_py("ValveJ1", 1)
 
 
 def test_check_cost_is_small():
-    assert Supervisor().bench(20000) < 5000       # ns; ~0.3 us measured
+    assert Supervisor(profile=profile()).bench(20000) < 5000       # ns; ~0.3 us measured
