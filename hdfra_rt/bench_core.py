@@ -180,9 +180,14 @@ def bench_controller(name, cfg=None, record_s=1.0, passes=50, py_passes=3, py_ca
 
 def run_core_bench(quick: bool = False) -> dict:
     """Section "core": {cc|adrc|pid: {major_cycle_us: {median, p99}, substep_us: {...},
-    python_ratio, python: {...}}, targets: {...}}; times in microseconds."""
+    python_ratio, python: {...}}, safety_check_ns, targets: {...}}; times in microseconds
+    (the supervisor's check in nanoseconds)."""
     kw = dict(record_s=0.3, passes=3, py_passes=1, py_calls=300) if quick else {}
     out = {name: bench_controller(name, **kw) for name in CONTROLLERS}
+    # the fixed safety chain after every substep (quiet input, nogil loop)
+    from hdfra_rt.safety.supervisor import Supervisor
+
+    out["safety_check_ns"] = Supervisor().bench(20_000 if quick else 200_000)
     cc = out["cc"]
     out["targets"] = {
         "cc_major_cycle_us_max": TARGET_CC_MAJOR_US,

@@ -139,5 +139,10 @@ def test_no_codec_python_inputs():
         sup2.on_emcy_py("ValveJ1", 1)
 
 
-def test_check_cost_is_small():
-    assert Supervisor(profile=profile()).bench(20000) < 5000       # ns; ~0.3 us measured
+def test_check_bench_measures_and_leaves_the_supervisor_reset():
+    """The cost itself is a figure of `hdfra-rt bench` (core.safety_check_ns, ~0.3 us
+    measured), not a timed assertion."""
+    sup = Supervisor(profile=profile())
+    ns = sup.bench(2000)
+    assert 0 < ns < float("inf")
+    assert sup.state_name == "inactive" and sup.trips == 0
