@@ -99,6 +99,7 @@ class CanopenDevice:
         self.arm = arm
         self.name, self.kind, self.joint, self.node_id = name, kind, joint, node_id
         self.node = canopen.LocalNode(node_id, import_device_od(kind, node_id))
+        self._od_cache: dict = {}
         self.limits = dict(limits or {})
         # the rules run before canopen's own write callbacks (the heartbeat producer)
         self.node._write_callbacks.insert(0, self._write_rules)
@@ -113,8 +114,12 @@ class CanopenDevice:
 
     # ------------------------------------------------------------------ dictionary
     def _od(self, index: int, sub: int):
-        obj = self.node.object_dictionary[index]
-        return obj if isinstance(obj, canopen.objectdictionary.ODVariable) else obj[sub]
+        od = self._od_cache.get((index, sub))
+        if od is None:
+            obj = self.node.object_dictionary[index]
+            od = obj if isinstance(obj, canopen.objectdictionary.ODVariable) else obj[sub]
+            self._od_cache[(index, sub)] = od
+        return od
 
     def value(self, index: int, sub: int = 0):
         return self._od(index, sub).decode_raw(self.node.get_data(index, sub))
@@ -201,6 +206,7 @@ class CanopenDevice:
                 if self._on_rpdo not in pdo.callbacks:
                     pdo.add_callback(self._on_rpdo)
                 self.rpdos.append(pdo)
+        self.configure()
 
     def stop(self) -> None:
         self.operational = False
@@ -232,9 +238,11 @@ class CanopenDevice:
             self._apply(self.pending)
             self.pending = {}
 
-    def send_due(self, counter: int | None) -> None:
-        """CiA 301: with a SYNC counter and a start value S, the first transmission is at the
-        SYNC carrying S, then every n-th SYNC; otherwise every n-th SYNC after NMT START."""
+    def due(self, counter: int | None) -> list:
+        """The TPDOs to send at this SYNC (advances their SYNC counts). CiA 301: with a SYNC
+        counter and a start value S, the first transmission is at the SYNC carrying S, then
+        every n-th SYNC; otherwise every n-th SYNC after NMT START."""
+        out = []
         for t in self.tpdos:
             if not t.period:
                 continue
@@ -245,23 +253,29 @@ class CanopenDevice:
                     t.running, t.count = True, 0
                 else:
                     t.count += 1
-                due = t.count % t.period == 0
             else:
                 t.count += 1
-                due = t.count % t.period == 0
-            if due:
-                for var in t.pdo.map:
-                    var.set_data(self.node.get_data(var.index, var.subindex))
-                t.pdo.transmit()
+            if t.count % t.period == 0:
+                out.append(t.pdo)
+        return out
+
+    def transmit(self, pdos) -> None:
+        for pdo in pdos:
+            for var in pdo.map:
+                var.set_data(self.node.get_data(var.index, var.subindex))
+            pdo.transmit()
 
     # device hooks
+    def configure(self) -> None:
+        """At NMT START: read the parameters the device works with while operational."""
+
     def on_rpdo(self, pdo) -> None:
         pass
 
     def on_sync(self, t_s: float) -> None:
         pass
 
-    def sample(self, sim) -> None:
+    def sample(self, truth: "PlantSnapshot") -> None:
         pass
 
 
@@ -299,6 +313,11 @@ class ValveDevice(CanopenDevice):
             self.state = "DISABLED"                  # lost enable: NMT left OPERATIONAL
         self.store(0x6041, 0, self.sw[self.state])
 
+    def configure(self) -> None:
+        self.deadline_s = self.value(0x1400, 5) * 1e-3
+        self.consumer_s = (self.value(0x1016, 1) & 0xFFFF) * 1e-3
+        self.full_scale_a = self.value(0x2000, 0) * 1e-6
+
     def on_sync(self, t_s: float) -> None:
         cw = self.value(0x6040, 0)
         s = self.state
@@ -311,13 +330,11 @@ class ValveDevice(CanopenDevice):
             s = "HOLD"
         elif cw == self.cw["DEVICE_MODE_ACTIVE"]:
             s = "DEVICE_MODE_ACTIVE"
-        deadline_ms = self.value(0x1400, 5)
-        if s == "DEVICE_MODE_ACTIVE" and deadline_ms and self.t_last_rpdo is not None \
-                and t_s - self.t_last_rpdo > deadline_ms * 1e-3 + 1e-9:
+        if s == "DEVICE_MODE_ACTIVE" and self.deadline_s and self.t_last_rpdo is not None \
+                and t_s - self.t_last_rpdo > self.deadline_s + 1e-9:
             s = self._fault("rpdo_timeout", EMCY_RPDO_TIMEOUT)
-        consumer = self.value(0x1016, 1)
-        if consumer & 0xFFFF and self.t_last_heartbeat is not None and s in ("HOLD", "DEVICE_MODE_ACTIVE") \
-                and t_s - self.t_last_heartbeat > (consumer & 0xFFFF) * 1e-3 + 1e-9:
+        if self.consumer_s and self.t_last_heartbeat is not None and s in ("HOLD", "DEVICE_MODE_ACTIVE") \
+                and t_s - self.t_last_heartbeat > self.consumer_s + 1e-9:
             s = self._fault("heartbeat_timeout", EMCY_HEARTBEAT_TIMEOUT)
         self.state = s
         self.store(0x6041, 0, self.sw[s])
@@ -330,7 +347,7 @@ class ValveDevice(CanopenDevice):
     def command_current_a(self) -> float:
         if self.state != "DEVICE_MODE_ACTIVE":
             return 0.0
-        return self.value(0x6300, 1) / 16384.0 * self.value(0x2000, 0) * 1e-6
+        return self.value(0x6300, 1) / 16384.0 * self.full_scale_a
 
     def mean_current_over(self, dt: float) -> float:
         """Coil current averaged over the coming substep (exact for the first-order loop)."""
@@ -340,8 +357,8 @@ class ValveDevice(CanopenDevice):
         self.current_a = target + (start - target) * a
         return target + (start - target) * (1 - a) * self.TAU_S / dt
 
-    def sample(self, sim) -> None:
-        self.store(0x6301, 1, _int16(sim.spool[self.joint - 1] / self.arm.spool_max_m * 16384))
+    def sample(self, truth) -> None:
+        self.store(0x6301, 1, _int16(truth.spool[self.joint - 1] / self.arm.spool_max_m * 16384))
 
 
 class EncoderDevice(CanopenDevice):
@@ -352,10 +369,12 @@ class EncoderDevice(CanopenDevice):
         super().__init__(arm, name, kind, joint, node_id, **kw)
         self.offset, self.direction = int(offset_counts), int(direction)
 
-    def sample(self, sim) -> None:
-        cpr = self.value(0x6001, 0)
-        q, qd = sim.q[self.joint - 1], sim.qd[self.joint - 1]
-        self.store(0x6004, 0, (self.offset + self.direction * round(q * cpr / (2 * math.pi))) % (1 << 32))
+    def configure(self) -> None:
+        self.cpr = self.value(0x6001, 0)
+
+    def sample(self, truth) -> None:
+        q, qd = truth.q[self.joint - 1], truth.qd[self.joint - 1]
+        self.store(0x6004, 0, (self.offset + self.direction * round(q * self.cpr / (2 * math.pi))) % (1 << 32))
         self.store(0x6030, 1, _int16(self.direction * qd * 60 / (2 * math.pi) * 10))
 
 
@@ -363,15 +382,27 @@ class AnalogueInputDevice(CanopenDevice):
     """CiA 404 style: two inputs 0x7130 sub 1/2 (INT16) in the unit and decimal digits of
     0x6131/0x6132: chamber pressures A/B of one actuator, or the two link-3 strains."""
 
-    def sample(self, sim) -> None:
+    def configure(self) -> None:
+        self.lsb = [ai_lsb(self.value(0x6131, sub), self.value(0x6132, sub)) for sub in (1, 2)]
+
+    def sample(self, truth) -> None:
         if self.kind == "pressure":
-            pa, pb = sim.pressures
-            values = (pa[self.joint - 1], pb[self.joint - 1])
+            values = (truth.pa[self.joint - 1], truth.pb[self.joint - 1])
         else:
-            values = self.arm.gauge_matrix @ sim.q[3:5]
-        for sub, v in zip((1, 2), values):
-            lsb = ai_lsb(self.value(0x6131, sub), self.value(0x6132, sub))
+            values = truth.strain
+        for sub, v, lsb in zip((1, 2), values, self.lsb):
             self.store(0x7130, sub, _int16(v / lsb))
+
+
+class PlantSnapshot:
+    """The plant's state at one SYNC, read once for every device."""
+
+    __slots__ = ("q", "qd", "pa", "pb", "spool", "strain")
+
+    def __init__(self, sim, gauge_matrix):
+        self.q, self.qd, self.spool = sim.q, sim.qd, sim.spool
+        self.pa, self.pb = sim.pressures
+        self.strain = gauge_matrix @ self.q[3:5]
 
 
 DEVICE_CLASSES = {"valve": ValveDevice, "encoder": EncoderDevice, "pressure": AnalogueInputDevice,
@@ -546,11 +577,14 @@ class CanopenArm:
                 for dev in running:
                     dev.latch()
                     dev.on_sync(self.t_s)
-                if self.plant is not None:
-                    for dev in running:
-                        dev.sample(self.plant.sim)
-                for dev in running:
-                    dev.send_due(counter)
+                truth = None
+                for dev in running:                    # sample at the SYNC, only what is sent now
+                    due = dev.due(counter)
+                    if due:
+                        if self.plant is not None:
+                            truth = truth or PlantSnapshot(self.plant.sim, self.gauge_matrix)
+                            dev.sample(truth)
+                        dev.transmit(due)
                 if self.plant is not None:
                     currents = [0.0, 0.0, 0.0]
                     for dev in self.devices.values():
