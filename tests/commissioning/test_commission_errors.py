@@ -10,7 +10,8 @@ import pytest
 from hdfra_rt.cli import main
 from hdfra_rt.commissioning.sdo import CommissioningError, commission
 
-#: (test id, CanopenArm options, [bus] values, the error line)
+#: (test id, CanopenArm options, [bus] values (+ "identity": [bus.identity.*], "argv": more
+#: options), the error line)
 CASES = [
     ("wrong-device-type", {"values": {"EncoderJ2": {(0x1000, 0): 0x00020198}}}, {},
      "error: EncoderJ2 (0x21): wrong device type: 0x1000 = 0x00020198 (CiA 408 fluid power (valve)), "
@@ -40,7 +41,7 @@ CASES = [
     ("pressure-unit", {"values": {"PressureJ2": {(0x6131, 1): 0x00AB0000}}}, {},        # psi, not bar
      "error: PressureJ2 (0x31): 0x6131 sub 1 = 0xAB0000, expected 0x4E0000 (the DBC's scale assumes this: "
      "[checks.pressure] of profile cia)"),
-    ("late-node-after-the-wait", {"boot_delay_s": {"ValveJ1": 1.5}}, {"boot_timeout_s": 0.3},
+    ("late-node-after-the-wait", {"boot_delay_s": {"ValveJ1": 1.5}}, {"boot_timeout_s": 10.0, "argv": ["--boot-timeout", "0.3"]},
      "error: ValveJ1 (0x10) never appeared within 0.3 s (bus.boot_timeout_s): no boot-up, heartbeat or SDO "
      "answer (powered? node id, bit rate, termination?)"),
 ]
@@ -50,11 +51,11 @@ CASES = [
 def test_bad_input_is_one_line_exit_2_nothing_started(arm, bus_spec, config_file, settings_of, capsys, tmp_path,
                                                       options, bus, expected):
     bus = dict(bus)
-    identity = bus.pop("identity", None)
+    identity, argv = bus.pop("identity", None), bus.pop("argv", [])
     cfg = config_file(bus=bus, identity=identity)
     devices = arm(settings_of(cfg).profile(), **options)
     out_json = tmp_path / "report.json"
-    rc = main(["commission", "--bus", bus_spec, "--config", str(cfg), "--json", str(out_json)])
+    rc = main(["commission", "--bus", bus_spec, "--config", str(cfg), "--json", str(out_json), *argv])
     err = capsys.readouterr().err
     error_lines = [l for l in err.splitlines() if l.startswith("error:")]
     assert rc == 2

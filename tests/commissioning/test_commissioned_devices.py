@@ -26,9 +26,10 @@ def plant():
     return p
 
 
+@pytest.mark.parametrize("overflow", [240, 0], ids=["sync-counter", "sync-without-counter"])
 def test_commissioned_devices_stream_standard_tpdos_on_schedule(arm, controller_bus, bus_spec, config_file,
-                                                                settings_of, plant, capsys):
-    cfg = config_file()
+                                                                settings_of, plant, capsys, overflow):
+    cfg = config_file(bus={"sync_counter_overflow": overflow})
     settings = settings_of(cfg)
     profile = settings.profile()
     schedule = profile.schedule()
@@ -38,7 +39,7 @@ def test_commissioned_devices_stream_standard_tpdos_on_schedule(arm, controller_
     assert devices.wait_until(devices.operational)
     controller_bus.drain(1000)
     sync = db.get_message_by_name("Sync")
-    assert sync.length == 1                                # bus.sync_counter_overflow = 240: a counter byte
+    assert sync.length == (1 if overflow else 0)           # a counter byte 1..240, or an empty SYNC
     commands = {j: db.get_message_by_name(profile.message_of("valve.setpoint", joint=j)) for j in (1, 2, 3)}
     setpoint = 0.2                                         # 20 % of the full stroke
     full_scale_a = devices["ValveJ1"].value(0x2000) * 1e-6
@@ -46,7 +47,7 @@ def test_commissioned_devices_stream_standard_tpdos_on_schedule(arm, controller_
     truth = []
     for k in range(N_SYNCS):
         truth.append((plant.sim.q.copy(), *plant.sim.pressures))      # the state the devices sample at SYNC k
-        controller_bus.send_frame(sync.frame_id, sync.encode({"SyncCounter": k % 240 + 1}))
+        controller_bus.send_frame(sync.frame_id, sync.encode({"SyncCounter": k % 240 + 1} if overflow else {}))
         assert devices.wait_until(lambda: devices.syncs == k + 1)
         for msg in controller_bus.drain(100):
             m = db.get_message_by_frame_id(msg.arbitration_id)
