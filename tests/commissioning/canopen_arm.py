@@ -26,12 +26,20 @@ dictionary (canopen ``PdoMap.read``) and, on every SYNC:
    current at 100 %, through a first-order current loop).
 
 So a lockstep run takes one plant substep per SYNC, as the project's own plant simulator.
+Everything runs in the devices' own receive thread (canopen's Notifier), so the controller
+may run in the same process (python-can ``virtual`` is in-process)::
+
+    plant = Plant(); plant.reset(gamma0)                     # hil.plant.model
+    with CanopenArm(channel, profile, plant=plant, substep_s=schedule.substep_s) as arm:
+        main(["commission", "--bus", f"virtual:{channel}", "--config", cfg])   # or run
+        assert not arm.errors                                # a SYNC callback failure is kept here
 """
 from __future__ import annotations
 
 import math
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -430,7 +438,8 @@ class CanopenArm:
         self.syncs = 0
         self.boot_delay_s = dict(boot_delay_s or {})
         self.mute_sdo = set(mute_sdo)
-        self.received: list[tuple[float, int, bytes]] = []      # every frame the devices' bus received
+        # every frame the devices' bus received (the last 200 000: a long run stays bounded)
+        self.received: deque[tuple[float, int, bytes]] = deque(maxlen=200_000)
         self.nmt_log: list[tuple[int, int]] = []                # (command, node id)
         self._lock = threading.Lock()
         self._timers: list[threading.Timer] = []
