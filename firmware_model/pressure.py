@@ -6,14 +6,25 @@ seeded generator (``signals.node_rng(seed, node_id)``: reproducible per seed, in
 per node), clamped to [range_min_pa, range_max_pa]. Status (DBC table SensorStatus):
 FAULT if injected, OVER_RANGE if a port's reading had to be clamped, else OK. Entering a
 non-OK status sends one EMCY (SENSOR_OUT_OF_RANGE, SENSOR for FAULT); back to OK sends
-ERROR_RESET. Sampled on SYNC (the schedule's PressureJx substeps).
+ERROR_RESET. Sampled on SYNC (when the node's process data are due).
+
+``PressureNode`` adapts it to a bus profile (roles ``pressure.a``, ``pressure.b``,
+``pressure.status``):
+
+* ``cia`` (CiA 404-style analogue inputs, TPDO1 mapped from 0x1A00): process values
+  0x7130 sub 1/2 (INT16) in the unit 0x6131 (bar, CiA 303-2) with 0x6132 decimal digits
+  (2: 0.01 bar = 1 kPa): the model's resolution is that unit. The status goes out as EMCY
+  and in the AI status 0x6150 sub 1/2 (bit 0 not valid, bit 1 positive overload, bit 2
+  negative overload);
+* ``hdfra-e2e``: PressureJx carries the status and both pressures at the DBC's 500 Pa.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .analog import AnalogInputs
 from .canopen import CanopenNode, Emcy, NodeConfig
-from .signals import GaussianNoise, signal_quant, value_table
+from .signals import GaussianNoise
 
 
 @dataclass(frozen=True)
@@ -33,6 +44,7 @@ class PressureConfig(NodeConfig):
 class PressureTransducer:
     def __init__(self, config: PressureConfig | None = None, noise: GaussianNoise | None = None):
         self.cfg = config or PressureConfig()
+        self.resolution_pa = float(self.cfg.resolution_pa)     # the PV unit in cia
         self.noise = noise
         self.emcy_out: list[Emcy] = []
         self.reset()
@@ -45,7 +57,7 @@ class PressureTransducer:
         cfg = self.cfg
         if self.noise is not None and cfg.noise_sigma_pa > 0:
             p = p + cfg.noise_sigma_pa * self.noise.next()
-        v = round(p / cfg.resolution_pa) * cfg.resolution_pa
+        v = round(p / self.resolution_pa) * self.resolution_pa
         if v < cfg.range_min_pa:
             return cfg.range_min_pa, True
         if v > cfg.range_max_pa:
@@ -69,26 +81,35 @@ class PressureTransducer:
         self.fault_injected = bool(active)
 
 
-class PressureNode(CanopenNode):
-    def __init__(self, name: str, db, node_id: int, joint: int, config: PressureConfig | None = None,
-                 noise: GaussianNoise | None = None):
+class PressureNode(AnalogInputs, CanopenNode):
+    """Adapter of the transducer pair of one actuator (PressureJ1..J3) to a bus profile."""
+
+    kind = "pressure"
+    roles = ("pressure.a", "pressure.b", "pressure.status")
+    si_of_unit = {0x4E: 1e5}           # CiA 303-2 unit code -> SI value: bar -> Pa
+
+    def __init__(self, name: str, profile, node_id: int, joint: int, config: PressureConfig | None = None,
+                 noise: GaussianNoise | None = None, *, eds=None):
         config = config or PressureConfig()
-        super().__init__(name, db, node_id, config)
         self.joint = int(joint)
         self.dev = PressureTransducer(config, noise)
-        self.msg = name
-        self.id_tpdo = self.codec.frame_id(name)
-        self.q_a = signal_quant(db, name, "PressureA")
-        self.q_b = signal_quant(db, name, "PressureB")
-        self.status_table = value_table(db, name, "Status")
+        super().__init__(name, profile, node_id, config, eds=eds)
+        self._fixed_frames()
+        if not self.mapped:
+            self.q_a, self.q_b = self.quants
+
+    def set_resolution(self, lsb: float) -> None:
+        self.dev.resolution_pa = lsb
+
+    def range_of(self) -> tuple[float, float]:
+        return self.dev.cfg.range_min_pa, self.dev.cfg.range_max_pa
 
     def reset_application(self, t: float) -> None:
         self.dev.reset()
 
-    def sample(self, pa: float, pb: float, t: float) -> tuple[int, float, float]:
+    def sample(self, pa: float, pb: float, t: float):
+        """Sample on SYNC. hdfra-e2e: (status code, pressure A, pressure B) as the frame
+        carries them; cia: (process value 1, process value 2) in 0x7130 units."""
         a, b, status = self.dev.sample(pa, pb, t)
         self.emit(self.dev.emcy_out)
-        return self.status_table.code(status), self.q_a(a), self.q_b(b)
-
-    def frame(self, values) -> tuple[int, bytes]:
-        return (self.id_tpdo, self.codec.encode(self.id_tpdo, values))
+        return self.values_of(a, b, status)

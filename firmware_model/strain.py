@@ -16,6 +16,11 @@ the condition number for the default gauges (0.6 m and 3.0 m) and the measured e
 Pure model ``StrainGauges``: ``sample(p, t)`` -> (eps1, eps2, status); status OVER_RANGE
 (clamped) beyond +-range_strain, FAULT if injected. The model takes ``G`` as data, so it
 knows no beam theory; ``hil.devices`` builds ``G`` from the plant's own mode shapes.
+
+``StrainNode`` adapts it to a bus profile (roles ``strain.gauge1``, ``strain.gauge2``,
+``strain.status``): in ``cia`` as a CiA 404-style analogue input node (0x7130 sub 1/2 in
+micro-strain (0x6131) with one decimal digit (0x6132): 0.1 microstrain per bit, the model's
+resolution; status as EMCY and AI status 0x6150), in ``hdfra-e2e`` as the StrainL3 frame.
 """
 from __future__ import annotations
 
@@ -23,8 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .analog import AnalogInputs
 from .canopen import CanopenNode, Emcy, NodeConfig
-from .signals import GaussianNoise, signal_quant, value_table
+from .signals import GaussianNoise
 
 
 @dataclass(frozen=True)
@@ -56,6 +62,7 @@ class StrainGauges:
         if G.shape != (2, 2):
             raise ValueError("gauge matrix must be 2 x 2")
         self.g = (float(G[0, 0]), float(G[0, 1]), float(G[1, 0]), float(G[1, 1]))
+        self.resolution = float(self.cfg.resolution)     # the PV unit in cia
         self.noise = noise
         self.emcy_out: list[Emcy] = []
         self.reset()
@@ -68,7 +75,7 @@ class StrainGauges:
         cfg = self.cfg
         if self.noise is not None and cfg.noise_sigma > 0:
             e = e + cfg.noise_sigma * self.noise.next()
-        v = round(e / cfg.resolution) * cfg.resolution
+        v = round(e / self.resolution) * self.resolution
         if v > cfg.range_strain:
             return cfg.range_strain, True
         if v < -cfg.range_strain:
@@ -97,25 +104,36 @@ class StrainGauges:
         self.fault_injected = bool(active)
 
 
-class StrainNode(CanopenNode):
-    def __init__(self, name: str, db, node_id: int, G: np.ndarray, config: StrainConfig | None = None,
-                 noise: GaussianNoise | None = None):
+class StrainNode(AnalogInputs, CanopenNode):
+    """Adapter of the link-3 strain-gauge node (StrainL3) to a bus profile."""
+
+    kind = "strain"
+    roles = ("strain.gauge1", "strain.gauge2", "strain.status")
+    si_of_unit = {0x00: 1.0}           # CiA 303-2 unit code -> SI value: dimensionless
+
+    def __init__(self, name: str, profile, node_id: int, G: np.ndarray, config: StrainConfig | None = None,
+                 noise: GaussianNoise | None = None, *, eds=None):
         config = config or StrainConfig()
-        super().__init__(name, db, node_id, config)
+        self.joint = 0
         self.dev = StrainGauges(G, config, noise)
-        self.msg = name
-        self.id_tpdo = self.codec.frame_id(name)
-        self.q1 = signal_quant(db, name, "Strain1")
-        self.q2 = signal_quant(db, name, "Strain2")
-        self.status_table = value_table(db, name, "Status")
+        super().__init__(name, profile, node_id, config, eds=eds)
+        self._fixed_frames()
+        if not self.mapped:
+            self.q1, self.q2 = self.quants
+
+    def set_resolution(self, lsb: float) -> None:
+        self.dev.resolution = lsb
+
+    def range_of(self) -> tuple[float, float]:
+        r = self.dev.cfg.range_strain
+        return -r, r
 
     def reset_application(self, t: float) -> None:
         self.dev.reset()
 
-    def sample(self, p1: float, p2: float, t: float) -> tuple[int, float, float]:
+    def sample(self, p1: float, p2: float, t: float):
+        """Sample on SYNC. hdfra-e2e: (status code, strain 1, strain 2) as the frame carries
+        them; cia: (process value 1, process value 2) in 0x7130 units."""
         a, b, status = self.dev.sample(p1, p2, t)
         self.emit(self.dev.emcy_out)
-        return self.status_table.code(status), self.q1(a), self.q2(b)
-
-    def frame(self, values) -> tuple[int, bytes]:
-        return (self.id_tpdo, self.codec.encode(self.id_tpdo, values))
+        return self.values_of(a, b, status)

@@ -3,8 +3,19 @@
 Pure model ``ValveAmplifier`` (no bus): inputs are control words and setpoints (with the
 node time of reception), fault events, and the SYNC; outputs are the state (a name of the
 DBC StatusWord table, plus INIT), the coil current delivered to the valve, and EMCY
-records. ``ValveNode`` is the adapter to the DBC frames (ValveSetpoints,
-ValveControlWords, EStop in; ValveStatusJx, EmcyValveJx, heartbeat out).
+records. ``ValveNode`` is the adapter to the bus profile's frames, found by role:
+
+* profile ``cia`` (CiA 408, process data mapped by CiA 301 PDOs): RPDO1 (0x1600: control
+  word 0x6040 + setpoint 0x6300 sub 1) in; TPDO1 (0x1A00: status word 0x6041 + actual value
+  0x6301 sub 1) out, on the SYNC rules of 0x1800. The control word drives the state machine
+  (level-triggered: evaluated on every RPDO, at the next SYNC for a synchronous RPDO); the
+  setpoint is a fraction of full stroke (16384 = 100 %) times the coil current at 100 %
+  (0x2000, uA) = the coil current command; the RPDO deadline (0x1400 sub 5, ms) is the
+  setpoint watchdog. No E-stop frame: the E-stop arrives as control word DISABLED and NMT.
+* profile ``hdfra-e2e`` (this project's E2E firmware): ValveSetpoints (coil current, A),
+  ValveControlWords, EStop in; ValveStatusJx (status word, actual current, spool) out.
+
+Both: EmcyValveJx, heartbeat, NMT, SDO (object dictionary ``firmware_model/eds/valve.eds``).
 
 States and transitions (one row per transition; ``cw`` = control word received)::
 
@@ -48,7 +59,11 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from canopen.sdo import SdoAbortedError
+
 from .canopen import EPS_S, CanopenNode, Emcy, NodeConfig, Transition
+from .od import ABORT_DEVICE_STATE
+from .pdo import Rpdo, Tpdo
 from .signals import signal_quant, value_table
 
 STATES = ("NOT_READY", "INIT", "DISABLED", "HOLD", "DEVICE_MODE_ACTIVE", "FAULT_HOLD", "FAULT_DISABLED")
@@ -89,6 +104,7 @@ class ValveAmplifier:
 
     def __init__(self, config: ValveConfig | None = None):
         self.cfg = config or ValveConfig()
+        self.watchdog_override_s: float | None = None   # the RPDO deadline (0x1400 sub 5), if it rules
         self.transitions: deque[Transition] = deque(maxlen=128)
         self.emcy_out: list[Emcy] = []
         self.power_on(0.0)
@@ -127,6 +143,12 @@ class ValveAmplifier:
     @property
     def active(self) -> bool:
         return self.state == "DEVICE_MODE_ACTIVE"
+
+    @property
+    def watchdog_s(self) -> float:
+        """Setpoint watchdog time (0 = off)."""
+        o = self.watchdog_override_s
+        return self.cfg.setpoint_watchdog_s if o is None else o
 
     # ------------------------------------------------------------------ inputs
     def control_word(self, cw: str, t: float) -> None:
@@ -183,9 +205,9 @@ class ValveAmplifier:
                     self._go("FAULT_DISABLED", "self-test done, fault present", t)
                 else:
                     self._go("DISABLED", "self-test done", t)
-        elif s == "DEVICE_MODE_ACTIVE" and self.cfg.setpoint_watchdog_s > 0:
+        elif s == "DEVICE_MODE_ACTIVE" and self.watchdog_s > 0:
             idle = t - self.last_setpoint_t
-            if idle + EPS_S >= self.cfg.setpoint_watchdog_s:
+            if idle + EPS_S >= self.watchdog_s:
                 self.watchdog_trips += 1
                 self._fault("watchdog", self.cfg.watchdog_reaction, t,
                             Emcy(t, "RPDO_TIMEOUT", "COMMUNICATION", 1, int(round(idle * 1e3))))
@@ -256,44 +278,118 @@ class ValveAmplifier:
         return c + (i0 - c) * (1.0 - a) * tau / dt
 
 
-class ValveNode(CanopenNode):
-    """Adapter of one amplifier (ValveJ1..J3, joint index ``joint`` 0..2) to the DBC."""
 
-    def __init__(self, name: str, db, node_id: int, joint: int, config: ValveConfig | None = None,
-                 spool_max_m: float = 0.002):
+class ValveNode(CanopenNode):
+    """Adapter of one amplifier (ValveJ1..J3, joint index ``joint`` 0..2) to a bus profile
+    (a ``BusProfile`` or its name). See the module docstring."""
+
+    kind = "valve"
+
+    def __init__(self, name: str, profile, node_id: int, joint: int, config: ValveConfig | None = None,
+                 spool_max_m: float = 0.002, *, eds=None):
+        import numpy as np
+        from hdfra_rt.can.profile import load_profile
+
         config = config or ValveConfig()
-        super().__init__(name, db, node_id, config)
+        prof = load_profile(profile)
         self.joint = int(joint)
         self.amp = ValveAmplifier(config)
         self.spool_max_m = float(spool_max_m)
-        self.msg_status = f"ValveStatus{name[len('Valve'):]}"
-        self.id_status = self.codec.frame_id(self.msg_status)
-        self.id_setpoints = self.codec.frame_id("ValveSetpoints")
-        self.id_control = self.codec.frame_id("ValveControlWords")
-        sp = self.codec.signal_names("ValveSetpoints")
-        cw = self.codec.signal_names("ValveControlWords")
-        jn = f"J{self.joint + 1}"
-        self.i_setpoint = sp.index(f"Current{jn}")
-        self.i_control = cw.index(f"ControlWord{jn}")
-        self.control_words = value_table(db, "ValveControlWords", f"ControlWord{jn}")
-        self.status_words = value_table(db, self.msg_status, "StatusWord")
-        for s in STATES:
-            if s != "INIT":
-                self.status_words.code(s)
+        self.spool_now_m = 0.0                   # spool position at the last SYNC (actual value)
+        self.full_scale_a = 0.0                  # coil current of a 100 % setpoint (0x2000)
+        self.last_control_word = 0
+        self.last_setpoint_raw = 0
+        self._rpdo_pending: bytes | None = None
+        self._rpdo_short = False
+        self.unknown_control_words = 0
+        jn = joint + 1
+        sw = prof.require("valve.status_word", joint=jn)
+        cw = prof.require("valve.control_word", joint=jn)
+        sp = prof.require("valve.setpoint", joint=jn)
+        self.msg_status = sw.message
+        self.status_words = value_table(prof.db, sw.message, sw.signal)
+        self.control_words = value_table(prof.db, cw.message, cw.signal)
+        for st in STATES:
+            if st != "INIT":
+                self.status_words.code(st)
         for c in CONTROL_WORDS:
             self.control_words.code(c)
-        self.q_current = signal_quant(db, self.msg_status, "ActualCurrent")
-        self.q_spool = signal_quant(db, self.msg_status, "SpoolPosition")
-        self.estop_reasons = value_table(db, "EStop", "Reason")
-        import numpy as np
-
-        self._buf = np.zeros(len(sp) if len(sp) > len(cw) else len(cw))
-        self.unknown_control_words = 0
+        super().__init__(name, prof, node_id, config, eds=eds)
+        codec = self.codec
+        self.id_status = codec.frame_id(sw.message)
+        if self.mapped:
+            return
+        # the E2E firmware's fixed frames
+        self.id_setpoints = codec.frame_id(sp.message)
+        self.id_control = codec.frame_id(cw.message)
+        self.i_setpoint = codec.signal_names(sp.message).index(sp.signal)
+        self.i_control = codec.signal_names(cw.message).index(cw.signal)
+        status_sigs = codec.signal_names(sw.message)
+        cur = prof.require("valve.actual_current", joint=jn)
+        spool = prof.require("valve.spool_position", joint=jn)
+        self._status_slots = tuple(status_sigs.index(r.signal) for r in (sw, cur, spool))
+        self.q_current = signal_quant(prof.db, cur.message, cur.signal)
+        self.q_spool = signal_quant(prof.db, spool.message, spool.signal)
+        estop = prof.role("estop.active")
+        if estop is not None:
+            reason = prof.require("estop.reason")
+            self.estop_signals = (estop.signal, reason.signal)
+            self.estop_reasons = value_table(prof.db, reason.message, reason.signal)
+        self._buf = np.zeros(max(len(codec.signal_names(sp.message)), len(codec.signal_names(cw.message))))
 
     def status_code(self) -> int:
         s = self.amp.state
         # the DBC table has no INIT word: INIT reports NOT_READY (no status bit set)
         return self.status_words.code("NOT_READY" if s == "INIT" else s)
+
+    # ------------------------------------------------------------------ dictionary
+    def setup_dictionary(self) -> None:
+        od = self.od
+        od.live(0x6041, 0, self.status_code)
+        od.live(0x6301, 1, self.actual_value_raw)
+        od.live(0x6040, 0, lambda: self.last_control_word)
+        od.live(0x6300, 1, lambda: self.last_setpoint_raw)
+        od.on_write(0x6040, apply=lambda sub, v: self._control_word(int(v), self.now))
+        od.on_write(0x6300, apply=lambda sub, v: sub == 1 and self._setpoint(int(v), self.now))
+        od.on_write(0x2000, check=self._output_off, apply=lambda sub, v: setattr(self, "full_scale_a", int(v) * 1e-6))
+        od.on_write(0x6042, check=self._output_off)
+        od.on_write(0x6043, check=self._output_off)
+        if self.mapped:
+            self.rpdo = Rpdo(od, 1, on_change=self._pdo_changed)
+            self.tpdo = Tpdo(od, 1, on_change=self._pdo_changed)
+
+    def store_configuration(self) -> None:
+        super().store_configuration()
+        if self.mapped:
+            self.od.store(0x1400, 5, int(round(self.cfg.setpoint_watchdog_s * 1000)))
+
+    def configure_from_dictionary(self) -> None:
+        super().configure_from_dictionary()
+        self.full_scale_a = int(self.od.value(0x2000, 0)) * 1e-6
+        if self.mapped:
+            self.rpdo.reload()
+            self.tpdo.reload()
+            self.amp.watchdog_override_s = self.rpdo.deadline_s
+
+    def _output_off(self, sub: int, value) -> None:
+        if self.amp.state not in OUTPUT_OFF:
+            raise SdoAbortedError(ABORT_DEVICE_STATE)    # only with the output stage off
+
+    def _pdo_changed(self, pdo) -> None:
+        if pdo is getattr(self, "rpdo", None):
+            self.amp.watchdog_override_s = pdo.deadline_s
+            self._rpdo_pending = None
+            self.rx_changed()
+        else:
+            pdo.restart(self.now)
+
+    def pdo_rx_ids(self) -> set[int]:
+        return {self.rpdo.cob_id} if self.mapped else set()
+
+    def actual_value_raw(self) -> int:
+        """0x6301 sub 1: spool position, fraction of full stroke x 16384 (INT16)."""
+        r = round(self.spool_now_m / self.spool_max_m * 16384.0)
+        return -32768 if r < -32768 else (32767 if r > 32767 else int(r))
 
     # ------------------------------------------------------------------ CANopen hooks
     def reset_application(self, t: float) -> None:
@@ -302,10 +398,14 @@ class ValveNode(CanopenNode):
         self.amp.power_on(t)
         self.amp.tick(t)
         self.amp.tick(t)
+        self.last_control_word = 0
+        self.last_setpoint_raw = 0
+        self._rpdo_pending = None
 
     def on_nmt_state(self, t: float) -> None:
         if not self.nmt.pdo_enabled:
             self.amp.lost_enable(t)
+            self._rpdo_pending = None
         self.emit(self.amp.emcy_out)
 
     def on_heartbeat_lost(self, t: float) -> None:
@@ -320,10 +420,17 @@ class ValveNode(CanopenNode):
         if d.status:
             self.rejected_frames += 1
             return
-        self.amp.estop(int(d.values["Active"]) == 1, t, int(d.values["Reason"]))
+        self.amp.estop(int(d.values[self.estop_signals[0]]) == 1, t, int(d.values[self.estop_signals[1]]))
         self.emit(self.amp.emcy_out)
 
     def on_pdo(self, frame_id: int, data: bytes, t: float) -> None:
+        if self.mapped:
+            if frame_id == self.rpdo.cob_id and self.rpdo.valid:
+                if self.rpdo.synchronous:
+                    self._rpdo_pending = bytes(data)          # applied at the next SYNC
+                else:
+                    self._apply_rpdo(bytes(data), t)
+            return
         if frame_id == self.id_setpoints:
             if self.codec.decode_values(frame_id, data, self._buf) == 0:
                 self.amp.receive_setpoint(self._buf[self.i_setpoint], t)
@@ -331,17 +438,47 @@ class ValveNode(CanopenNode):
                 self.rejected_frames += 1
         elif frame_id == self.id_control:
             if self.codec.decode_values(frame_id, data, self._buf) == 0:
-                name = self.control_words.name(int(self._buf[self.i_control]))
-                if name is None:
-                    self.unknown_control_words += 1
-                else:
-                    self.amp.control_word(name, t)
-                    self.emit(self.amp.emcy_out)
+                self._control_word(int(self._buf[self.i_control]), t)
             else:
                 self.rejected_frames += 1
 
+    def _apply_rpdo(self, data: bytes, t: float) -> None:
+        fields = self.rpdo.unpack(data)
+        if fields is None:
+            self.rejected_frames += 1
+            if not self._rpdo_short:          # CiA 301: not processed, one EMCY per episode
+                self._rpdo_short = True
+                self.emcy(Emcy(t, "PDO_LENGTH_ERROR", "COMMUNICATION", 0, len(data)))
+            return
+        self._rpdo_short = False
+        for index, sub, raw in fields:
+            if index == 0x6040:
+                self._control_word(raw, t)
+            elif index == 0x6300 and sub == 1:
+                self._setpoint(raw, t)
+            else:
+                self.od.store(index, sub, raw)
+
+    def _control_word(self, code: int, t: float) -> None:
+        self.last_control_word = code
+        name = self.control_words.name(code)
+        if name is None:
+            self.unknown_control_words += 1
+        else:
+            self.amp.control_word(name, t)
+            self.emit(self.amp.emcy_out)
+
+    def _setpoint(self, raw: int, t: float) -> None:
+        """0x6300 sub 1 received: fraction raw/16384 of the coil current at 100 %."""
+        self.last_setpoint_raw = raw
+        self.amp.receive_setpoint(raw / 16384.0 * self.full_scale_a, t)
+
     # ------------------------------------------------------------------ SYNC
     def sync(self, t: float) -> None:
+        self.now = t
+        if self._rpdo_pending is not None:
+            data, self._rpdo_pending = self._rpdo_pending, None
+            self._apply_rpdo(data, t)
         self.amp.sync(t)
         self.emit(self.amp.emcy_out)
 
@@ -350,8 +487,13 @@ class ValveNode(CanopenNode):
         self.emit(self.amp.emcy_out)
 
     def status_values(self, spool_m: float) -> tuple[int, float, float]:
-        """(status word, actual current A, spool fraction), quantised as the frame."""
+        """hdfra-e2e: (status word, actual current A, spool fraction), quantised as the frame."""
         return (self.status_code(), self.q_current(self.amp.current_a), self.q_spool(spool_m / self.spool_max_m))
 
     def frame(self, values) -> tuple[int, bytes]:
-        return (self.id_status, self.codec.encode(self.id_status, values))
+        """hdfra-e2e: the ValveStatus frame of ``status_values``."""
+        vals = [0.0] * len(self._status_slots)
+        for slot, v in zip(self._status_slots, values):
+            vals[slot] = v
+        return (self.id_status, self.codec.encode(self.id_status, vals))
+

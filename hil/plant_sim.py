@@ -1,16 +1,21 @@
 """The virtual-CAN plant simulator: the arm's physics and its field devices on a bus.
 
-``PlantSimulator(bus, plant_params, scenario, mode, seed)`` owns a ``Plant`` (hil/plant)
-and a ``DeviceSet`` (hil/devices: firmware models of the 10 nodes) and talks to the
-controller only through CAN frames (can_dbc/hdfra.dbc). The same class runs
+``PlantSimulator(bus, plant_params, scenario, mode, seed, bus_profile="cia")`` owns a
+``Plant`` (hil/plant) and a ``DeviceSet`` (hil/devices: firmware models of the 10 nodes in
+the bus profile ``bus_profile``, a name or a configured ``BusProfile``) and talks to the
+controller only through CAN frames (the profile's DBC under can_dbc/). The devices answer
+SDO from power-on; in ``cia`` their process data flow once a master has commissioned them
+(or at once with ``commissioned=True``: the plan applied at power-on, as if the devices
+had stored it). The same class runs
 
 * in a thread of the controller's process on python-can's in-process ``virtual`` bus
   (``start()`` / ``stop()`` / ``join()``), or
 * in its own process on SocketCAN (``hdfra-hil plant --bus socketcan:vcan0``).
 
-Run loop: wait for frames; NMT, control words, E-stop and the controller heartbeat act on
-reception; ValveSetpoints are latched by the amplifiers at the next SYNC. On SYNC n
-(counter c, schedule substep k = c - 1) at node time t_n:
+Run loop: wait for frames; NMT, SDO, control words, E-stop and the controller heartbeat
+act on reception; setpoints are latched by the amplifiers at the next SYNC. On SYNC n
+(hdfra-e2e: counter c, schedule substep k = c - 1; cia: each device applies its own
+CiA 301 SYNC rules) at node time t_n:
 
 1. (realtime) the plant is integrated up to t_n (wall clock) with the currents in force;
 2. the devices run their timers, the amplifiers latch the setpoints received before this
@@ -137,14 +142,19 @@ class PlantSimulator:
     ``bus``: a bus spec (``"virtual:hdfra"``, ``"socketcan:vcan0"``; opened here and
     closed at the end) or an open ``hdfra_rt.can.bus.CanBus`` (left open).
     ``scenario``: an object with ``disturbance(t_s, k) -> (d_acc[3], d_torque_rate[3])``
-    and optionally ``gamma0`` (default zeros) and ``name``.
+    and optionally ``gamma0`` (default zeros) and ``name``. ``bus_profile``: a profile name
+    (None: the [bus] settings' profile, "cia" by default) or a configured ``BusProfile``;
+    ``bus_settings``: the controller's [bus] settings (``BusSettings``; None: the default
+    configuration's): node ids and SYNC counter of a named profile, and the commissioning
+    plan applied at power-on when ``commissioned``.
     """
 
     def __init__(self, bus, plant_params=None, scenario=None, mode: str = "lockstep", seed: int = 0, *,
                  major_period_s: float = 0.010, substeps: int = 10, duration_s: float | None = None,
                  device_configs: DeviceConfigs | None = None, sync_timeout_s: float = 2.0,
                  start_timeout_s: float | None = None, record_frames: bool = True, capture=None,
-                 truth_path: str | None = None, db=None, injector=None):
+                 truth_path: str | None = None, bus_profile=None, bus_settings=None, commissioned: bool = False,
+                 injector=None):
         from hdfra_rt.can.bus import open_bus
         from hdfra_rt.errors import UserError
 
@@ -170,10 +180,11 @@ class PlantSimulator:
         self.sync_timeout_s = float(sync_timeout_s)
         self.start_timeout_s = start_timeout_s
         self.truth_path = truth_path
-        self.devices = DeviceSet(self.params, db=db, configs=device_configs, seed=self.seed,
-                                 major_period_s=major_period_s, substeps=int(substeps))
+        self.devices = DeviceSet(self.params, profile=bus_profile, bus=bus_settings, configs=device_configs,
+                                 seed=self.seed, major_period_s=major_period_s, substeps=int(substeps))
+        self.profile = self.devices.profile
+        self.commissioned = bool(commissioned)
         self.id_sync = self.devices.id_sync
-        self._rx = frozenset(self.devices.rx_ids)
         if isinstance(bus, str):
             self.bus = open_bus(bus, rx_ids=self.devices.rx_ids, capture=capture)
             self._own_bus = True
@@ -184,12 +195,9 @@ class PlantSimulator:
         self.truth = GroundTruth(cap)
         self.frame_log: list[tuple[int, int, bytes]] | None = [] if record_frames else None
         self._truth = PlantTruth()
-        self._sync_buf = np.zeros(1)
-        self._sync_decoder = self.devices.valves[0].codec
         self.n_sync = 0                 # SYNCs processed
         self.frames_sent = 0
         self.frames_received = 0
-        self.bad_syncs = 0
         self._plant_steps = 0           # integrator steps done (realtime bookkeeping)
         self._t_dev = 0.0               # node time for asynchronous frames
         self._t0 = 0.0
@@ -246,7 +254,11 @@ class PlantSimulator:
         last_sync_wall: float | None = None
         lockstep = self.mode == "lockstep"
         try:
-            self._send(self.devices.boot(0.0))
+            boot = self.devices.boot(0.0)
+            if self.commissioned:
+                self.devices.apply_plan(self.devices.plan(), store=True)
+            self.devices.observe(self._truth.read(self.sim))    # the plant at rest, for SDO reads
+            self._send(boot)
             self.ready.set()
             while not self._stop.is_set():
                 msg = self._recv(0.05 if lockstep else 0.0005)
@@ -264,7 +276,7 @@ class PlantSimulator:
                     t = now - self._t0
                     self._advance_to(t)
                     self._t_dev = t
-                    self._send(self.devices.poll(t))
+                    self._send(self.devices.poll(t, self._truth.read(self.sim)))
                 if self._done():
                     self.end_reason = "duration"
                     break
@@ -318,7 +330,8 @@ class PlantSimulator:
                 bus.capture.write(msg)
             except Exception:  # noqa: BLE001
                 bus.capture = None
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.arbitration_id not in self._rx:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id \
+                or not self.devices.accepts(msg.arbitration_id):
             bus.stats.rx_filtered += 1
             return None
         bus.stats.rx_frames += 1
@@ -363,12 +376,6 @@ class PlantSimulator:
 
     # ------------------------------------------------------------------ SYNC
     def _on_sync(self, data: bytes) -> None:
-        if self._sync_decoder.decode_values(self.id_sync, data, self._sync_buf) == 0:
-            counter = int(self._sync_buf[0])
-        else:
-            self.bad_syncs += 1
-            counter = self.n_sync % 240 + 1
-        k = counter - 1
         n = self.n_sync
         sim = self.sim
         if self.mode == "lockstep":
@@ -382,7 +389,7 @@ class PlantSimulator:
         inj = self.injector
         if inj is not None:
             inj.before_sync(n, t, devices)
-        res = devices.sync(k, truth, t)
+        res, counter = devices.on_sync(data, n, truth, t)
         self.n_sync = n + 1
         self._send(inj.on_sync(n, t, res.frames, devices) if inj is not None else res.frames)
         d_acc, d_rate = self.scenario.disturbance(t, n)
@@ -428,6 +435,7 @@ class PlantSimulator:
     def meta(self) -> dict:
         return {
             "mode": self.mode, "seed": self.seed, "substep_s": self.substep_s,
+            "bus_profile": self.profile.describe(), "commissioned": self.commissioned,
             "scenario": getattr(self.scenario, "name", type(self.scenario).__name__),
             "gamma0": list(getattr(self.scenario, "gamma0", (0.0, 0.0, 0.0))),
             "plant_file": getattr(self.params, "source", ""),
@@ -440,9 +448,10 @@ class PlantSimulator:
 
     def _summary(self, wall_s: float) -> dict:
         return {
-            "mode": self.mode, "end_reason": self.end_reason, "syncs": self.n_sync,
+            "mode": self.mode, "bus_profile": self.profile.name, "end_reason": self.end_reason,
+            "syncs": self.n_sync,
             "sim_time_s": self.n_sync * self.substep_s if self.mode == "lockstep" else self._plant_steps * self.h,
             "wall_s": wall_s, "frames_sent": self.frames_sent, "frames_received": self.frames_received,
-            "bad_syncs": self.bad_syncs, "valve_states": list(self.devices.valve_states),
+            "bad_syncs": self.devices.bad_syncs, "valve_states": list(self.devices.valve_states),
             "emcy": len(self.devices.emcy_log()), "bus": self.bus.stats.as_dict(),
         }

@@ -1,4 +1,5 @@
-"""`hdfra-hil plant --bus SPEC --mode lockstep|realtime --scenario NAME ...`.
+"""`hdfra-hil plant --bus SPEC --mode lockstep|realtime --scenario NAME [--bus-profile NAME]
+[--config FILE] [--commissioned] ...`.
 
 Runs the plant simulator (physics + the ten device firmware models) on a CAN bus until
 the controller stops sending SYNC (``--sync-timeout``), ``--duration`` elapses, or
@@ -6,6 +7,13 @@ Ctrl-C / SIGTERM; the ground truth is saved to ``--truth`` in every case. On
 ``socketcan:vcan0`` this is the separate plant process; on ``virtual:...`` it must run
 in the controller's process (python-can's virtual bus is in-process only), e.g. from a
 thread (tests do exactly that with ``hil.cli.main``).
+
+The devices speak the bus profile ``--bus-profile`` (default: the configuration's
+``bus.profile``, "cia"); ``--config`` is the controller's configuration, whose [bus] table
+sets the node ids and the SYNC counter of the profile (what the controller will send) and,
+with ``--commissioned``, what the devices hold at power-on (its commissioning plan, as if
+stored in the devices). Without ``--commissioned`` the devices start with their EDS
+defaults and wait for a master to configure them over SDO.
 """
 from __future__ import annotations
 
@@ -23,8 +31,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         "plant",
         help="run the plant simulator (physics + device models) on a CAN bus",
         description="Simulate the arm and its field devices (valve amplifiers, encoders, pressure "
-                    "transducers, strain-gauge node) on a CAN bus, answering the controller's SYNC "
-                    "with the frames of can_dbc/hdfra.dbc on the bus schedule.",
+                    "transducers, strain-gauge node) on a CAN bus in a bus profile (CiA 301/406/408 "
+                    "devices answering SDO and sending PDOs as configured, or the E2E firmware), "
+                    "answering the controller's SYNC with the frames of the profile's DBC.",
     )
     p.add_argument("--bus", required=True, metavar="SPEC",
                    help="bus spec, e.g. socketcan:vcan0 or virtual:hdfra (in-process only)")
@@ -46,6 +55,15 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                    help="exit when no SYNC arrived for S seconds of wall time (default 2)")
     p.add_argument("--start-timeout", type=float, default=None, metavar="S",
                    help="exit if the first SYNC does not arrive within S seconds (default: wait)")
+    p.add_argument("--bus-profile", metavar="NAME", default=None,
+                   help="bus profile of the devices: cia (CiA 301/406/408) or hdfra-e2e "
+                        "(default: the configuration's bus.profile)")
+    p.add_argument("--config", metavar="FILE",
+                   help="controller configuration TOML whose [bus] table sets node ids, SYNC counter "
+                        "and the commissioning plan (default: packaged)")
+    p.add_argument("--commissioned", action="store_true",
+                   help="devices power on commissioned (the configuration's plan applied, as if stored); "
+                        "default: EDS defaults, configured by the master over SDO")
     p.add_argument("--capture", metavar="PATH", help="log every frame (candump .log, .asc, .blf by suffix)")
     p.add_argument("--json", metavar="PATH", help="write the run summary as JSON ('-' = stdout)")
     p.add_argument("--quiet", action="store_true", help="no summary line")
@@ -53,6 +71,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hdfra_rt.can.profile import load_profile
+    from hdfra_rt.config.controller import load_controller_config
     from hdfra_rt.config.schema import parse_set_option
     from hil.plant.params import load_plant_params
     from hil.plant_sim import PlantSimulator, get_scenario
@@ -64,7 +84,10 @@ def run(args: argparse.Namespace) -> int:
     overrides = dict(parse_set_option(s) for s in args.set_)
     params = load_plant_params(args.plant, overrides or None)
     scenario = get_scenario(args.scenario, args.seed)
+    bus_settings = load_controller_config(args.config).bus
+    profile = bus_settings.profile(load_profile(args.bus_profile).name if args.bus_profile else None)
     sim = PlantSimulator(args.bus, params, scenario, args.mode, args.seed,
+                         bus_profile=profile, bus_settings=bus_settings, commissioned=args.commissioned,
                          major_period_s=args.major_period_ms / 1000.0, substeps=args.substeps,
                          duration_s=args.duration, sync_timeout_s=args.sync_timeout,
                          start_timeout_s=args.start_timeout, record_frames=False,
@@ -78,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         restore()
     if not args.quiet:
-        print(f"plant {summary['mode']}: {summary['syncs']} SYNCs, {summary['sim_time_s']:.3f} s simulated in "
+        print(f"plant {summary['mode']} ({summary['bus_profile']}): {summary['syncs']} SYNCs, {summary['sim_time_s']:.3f} s simulated in "
               f"{summary['wall_s']:.2f} s, {summary['frames_sent']} frames sent, {summary['frames_received']} "
               f"received, end: {summary['end_reason']}, valves {'/'.join(summary['valve_states'])}"
               + (f", truth {args.truth}" if args.truth else ""), file=sys.stderr)

@@ -1,5 +1,10 @@
 """Fixtures of the device-model and plant-simulator tests.
 
+The tests written before bus profiles existed pin the E2E firmware's behaviour: they run
+in the ``hdfra-e2e`` profile (``e2e``, ``db``, ``cantools_db``, ``ControllerSide``) and
+are the reference it must keep bit for bit. The CiA 301/406/408 devices of the ``cia``
+profile have their own tests (test_cia_*.py).
+
 Bus tests take their bus from ``HDFRA_TEST_BUS`` (default: a fresh ``virtual:`` channel
 per test; the simulator then runs in a thread of the test process).
 """
@@ -15,21 +20,30 @@ pytest.importorskip("hdfra_rt.can.codec", reason="compiled codec not built")
 pytest.importorskip("hil.plant.integrator", reason="compiled plant not built")
 
 
-@pytest.fixture(scope="session")
-def db():
-    from hdfra_rt.can.dbc import load_dbc
+E2E = "hdfra-e2e"
 
-    return load_dbc()
+
+@pytest.fixture(scope="session")
+def e2e():
+    """The hdfra-e2e bus profile, as shipped."""
+    from hdfra_rt.can.profile import load_profile
+
+    return load_profile(E2E)
+
+
+@pytest.fixture(scope="session")
+def db(e2e):
+    return e2e.db
 
 
 @pytest.fixture(scope="session")
 def cantools_db():
-    """The DBC loaded by cantools directly (independent of hdfra_rt.can.dbc)."""
+    """The E2E DBC loaded by cantools directly (independent of hdfra_rt.can.dbc)."""
     import cantools
 
-    from hdfra_rt.can.dbc import DBC_PATH
+    from hdfra_rt.can.dbc import E2E_DBC_PATH
 
-    return cantools.database.load_file(str(DBC_PATH), database_format="dbc", strict=True)
+    return cantools.database.load_file(str(E2E_DBC_PATH), database_format="dbc", strict=True)
 
 
 @pytest.fixture(scope="session")
@@ -65,8 +79,8 @@ class ControllerSide:
         from firmware_model.signals import value_table
 
         self.bus = open_bus(spec)
-        self.codec = Codec(node="Controller")
-        self.rx = Codec(node="Controller")          # checks CRC / counters of what arrives
+        self.codec = Codec(E2E, node="Controller")
+        self.rx = Codec(E2E, node="Controller")     # checks CRC / counters of what arrives
         db = self.codec.db
         self.cw = value_table(db, "ValveControlWords", "ControlWordJ1")
         self.nmt_cmd = value_table(db, "Nmt", "Command")

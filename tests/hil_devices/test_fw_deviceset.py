@@ -35,7 +35,7 @@ def setup(plant_params):
     def make(seed=0):
         plant = Plant(plant_params)
         plant.reset((0.0, 0.3, 0.2))
-        ds = DeviceSet(plant_params, seed=seed)
+        ds = DeviceSet(plant_params, profile="hdfra-e2e", seed=seed)
         ds.boot(0.0, start_operational=True, initial_current_a=plant.rest.hold_current_a)
         return ds, plant
 
@@ -69,7 +69,7 @@ def test_measured_values_equal_the_decoded_frames_bit_for_bit(setup):
     from hdfra_rt.can.codec import Codec
 
     ds, plant = setup(seed=3)
-    ctl = Codec(node="Controller")
+    ctl = Codec("hdfra-e2e", node="Controller")
     nan3 = np.full(3, np.nan)
     held = {"joint_pos_rad": nan3.copy(), "encoder_status": np.zeros(3), "p_a_pa": nan3.copy(),
             "p_b_pa": nan3.copy(), "pressure_status": np.zeros(3), "strain": np.full(2, np.nan),

@@ -13,12 +13,12 @@ from firmware_model.valve import ValveConfig, ValveNode
 def ctl():
     from hdfra_rt.can.codec import Codec
 
-    return Codec(node="Controller")
+    return Codec("hdfra-e2e", node="Controller")
 
 
 @pytest.fixture
-def enc(db, node_ids):
-    return EncoderNode("EncoderJ3", db, node_ids["EncoderJ3"], 2)
+def enc(e2e, node_ids):
+    return EncoderNode("EncoderJ3", e2e, node_ids["EncoderJ3"], 2)
 
 
 def nmt_frame(ctl, command: str, node: int = 0):
@@ -95,8 +95,8 @@ def test_stopped_to_pre_operational(enc, ctl):
 
 
 @pytest.mark.parametrize("state", ["PRE_OPERATIONAL", "OPERATIONAL", "STOPPED"])
-def test_reset_node_reboots_and_resets_the_application(db, node_ids, ctl, state):
-    v = ValveNode("ValveJ1", db, node_ids["ValveJ1"], 0)
+def test_reset_node_reboots_and_resets_the_application(e2e, node_ids, ctl, state):
+    v = ValveNode("ValveJ1", e2e, node_ids["ValveJ1"], 0)
     booted(v, ctl, state)
     v.amp.estop(True, 0.0)
     v.tx_emcy.clear()
@@ -107,8 +107,8 @@ def test_reset_node_reboots_and_resets_the_application(db, node_ids, ctl, state)
 
 
 @pytest.mark.parametrize("state", ["PRE_OPERATIONAL", "OPERATIONAL", "STOPPED"])
-def test_reset_communication_reboots_and_keeps_the_application(db, node_ids, ctl, state):
-    v = ValveNode("ValveJ1", db, node_ids["ValveJ1"], 0)
+def test_reset_communication_reboots_and_keeps_the_application(e2e, node_ids, ctl, state):
+    v = ValveNode("ValveJ1", e2e, node_ids["ValveJ1"], 0)
     booted(v, ctl, state)
     v.amp.estop(True, 0.0)
     v.on_frame(*nmt_frame(ctl, "RESET_COMMUNICATION"), 0.5)
@@ -117,8 +117,8 @@ def test_reset_communication_reboots_and_keeps_the_application(db, node_ids, ctl
     assert v.amp.state == "FAULT_DISABLED"                           # application kept
 
 
-def test_reset_communication_forgets_received_counters(db, node_ids, ctl):
-    v = ValveNode("ValveJ1", db, node_ids["ValveJ1"], 0)
+def test_reset_communication_forgets_received_counters(e2e, node_ids, ctl):
+    v = ValveNode("ValveJ1", e2e, node_ids["ValveJ1"], 0)
     booted(v, ctl, "OPERATIONAL")
     fid = ctl.frame_id("ValveSetpoints")
     first = ctl.encode("ValveSetpoints", [0.001, 0, 0], counter=3)
@@ -182,8 +182,8 @@ def test_heartbeat_consumer_arms_on_first_beat_and_expires_once():
     assert c.feed(10.6) is True          # recovered
 
 
-def test_consumer_timeout_sends_emcy_goes_pre_operational_and_faults_the_valve(db, node_ids, ctl):
-    v = ValveNode("ValveJ3", db, node_ids["ValveJ3"], 2, ValveConfig(heartbeat_consumer_timeout_s=0.3))
+def test_consumer_timeout_sends_emcy_goes_pre_operational_and_faults_the_valve(e2e, node_ids, ctl):
+    v = ValveNode("ValveJ3", e2e, node_ids["ValveJ3"], 2, ValveConfig(heartbeat_consumer_timeout_s=0.3))
     booted(v, ctl, "OPERATIONAL")
     v.on_frame(ctl.frame_id("ValveControlWords"), ctl.encode("ValveControlWords", [7, 7, 7]), 0.0)
     v.on_frame(ctl.frame_id("HeartbeatController"), ctl.encode("HeartbeatController", {"NmtState": 5}), 0.0)
@@ -201,7 +201,7 @@ def test_consumer_timeout_sends_emcy_goes_pre_operational_and_faults_the_valve(d
 def test_pdos_only_in_operational(plant_params):
     from hil.devices import DeviceSet, PlantTruth
 
-    ds = DeviceSet(plant_params)
+    ds = DeviceSet(plant_params, profile="hdfra-e2e")
     ds.boot(0.0)
     truth = PlantTruth()
     assert ds.sync(0, truth, 0.0).fresh == ()                 # PRE_OPERATIONAL
@@ -222,8 +222,8 @@ def test_emcy_not_sent_when_stopped(enc, ctl):
     assert len(enc.tx_emcy) == 1
 
 
-def test_leaving_operational_disables_an_enabled_valve(db, node_ids, ctl):
-    v = ValveNode("ValveJ1", db, node_ids["ValveJ1"], 0)
+def test_leaving_operational_disables_an_enabled_valve(e2e, node_ids, ctl):
+    v = ValveNode("ValveJ1", e2e, node_ids["ValveJ1"], 0)
     booted(v, ctl, "OPERATIONAL")
     v.on_frame(ctl.frame_id("ValveControlWords"), ctl.encode("ValveControlWords", [7, 7, 7]), 0.0)
     assert v.amp.state == "DEVICE_MODE_ACTIVE"

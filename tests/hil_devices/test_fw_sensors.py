@@ -50,11 +50,11 @@ def test_encoder_quantisation_error_is_uniform():
     assert np.abs(err).max() <= 0.5 * lsb * (1 + 1e-9)
 
 
-def test_encoder_node_reports_dbc_position_exactly(db, node_ids):
+def test_encoder_node_reports_dbc_position_exactly(e2e, node_ids):
     from hdfra_rt.can.codec import Codec
 
-    ctl = Codec(node="Controller")
-    node = EncoderNode("EncoderJ1", db, node_ids["EncoderJ1"], 0)
+    ctl = Codec("hdfra-e2e", node="Controller")
+    node = EncoderNode("EncoderJ1", e2e, node_ids["EncoderJ1"], 0)
     node.boot(0.0)
     for k, angle in enumerate([0.0, 1e-7, -0.7853981, 2.5, -12.3456789]):
         status, pos = node.sample(angle, k * 0.01)
@@ -64,8 +64,8 @@ def test_encoder_node_reports_dbc_position_exactly(db, node_ids):
         assert abs(pos - angle) <= 0.5 * TWO_PI / 2**20 + 1e-15
 
 
-def test_encoder_with_coarser_resolution_is_rescaled_to_the_bus_grid(db, node_ids):
-    node = EncoderNode("EncoderJ2", db, node_ids["EncoderJ2"], 1, EncoderConfig(counts_per_rev=2**14))
+def test_encoder_with_coarser_resolution_is_rescaled_to_the_bus_grid(e2e, node_ids):
+    node = EncoderNode("EncoderJ2", e2e, node_ids["EncoderJ2"], 1, EncoderConfig(counts_per_rev=2**14))
     node.boot(0.0)
     _, pos = node.sample(0.123456, 0.0)
     lsb = TWO_PI / 2**14
@@ -136,11 +136,11 @@ def test_pressure_noise_is_seeded_per_node():
     assert run(1, 0x30) != run(1, 0x31)
 
 
-def test_pressure_node_frame_carries_the_reported_values(db, node_ids):
+def test_pressure_node_frame_carries_the_reported_values(e2e, node_ids):
     from hdfra_rt.can.codec import Codec
 
-    ctl = Codec(node="Controller")
-    node = PressureNode("PressureJ3", db, node_ids["PressureJ3"], 2, PressureConfig(),
+    ctl = Codec("hdfra-e2e", node="Controller")
+    node = PressureNode("PressureJ3", e2e, node_ids["PressureJ3"], 2, PressureConfig(),
                         GaussianNoise(node_rng(0, node_ids["PressureJ3"])))
     node.boot(0.0)
     for k in range(50):

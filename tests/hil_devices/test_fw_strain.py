@@ -70,7 +70,7 @@ def test_reconstruction_on_a_plant_run(plant_params):
 
     plant = Plant(plant_params)
     rest = plant.reset((0.0, 0.3, 0.2))
-    ds = DeviceSet(plant_params, seed=5)
+    ds = DeviceSet(plant_params, profile="hdfra-e2e", seed=5)
     ds.boot(0.0, start_operational=True, initial_current_a=rest.hold_current_a)
     M = reconstruction_matrix(ds.gauge_matrix)
     bound = np.linalg.norm(M, np.inf) * (LSB / 2 + 5 * SIGMA)

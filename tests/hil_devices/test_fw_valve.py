@@ -331,7 +331,7 @@ def test_watchdog_fault_reaction_moves_the_plant_spool_to_fail_safe(plant_params
 
     plant = Plant(plant_params)
     plant.reset()
-    ds = DeviceSet(plant_params)
+    ds = DeviceSet(plant_params, profile="hdfra-e2e")
     ds.boot(0.0, start_operational=True)
     truth = PlantTruth()
     cfg = ds.configs.valve
@@ -364,8 +364,8 @@ def test_watchdog_fault_reaction_moves_the_plant_spool_to_fail_safe(plant_params
 # ----------------------------------------------------------------------------- adapter
 
 @pytest.fixture
-def valve(db, node_ids):
-    node = ValveNode("ValveJ2", db, node_ids["ValveJ2"], 1, ValveConfig())
+def valve(e2e, node_ids):
+    node = ValveNode("ValveJ2", e2e, node_ids["ValveJ2"], 1, ValveConfig())
     node.boot(0.0)
     node.tx_hb.clear()
     node.nmt_command("START", 0.0)
@@ -376,7 +376,7 @@ def valve(db, node_ids):
 def ctl():
     from hdfra_rt.can.codec import Codec
 
-    return Codec(node="Controller")
+    return Codec("hdfra-e2e", node="Controller")
 
 
 def test_adapter_control_word_and_setpoint_frames(valve, ctl):
@@ -429,8 +429,8 @@ def test_adapter_status_frame_reports_state_current_and_spool(valve, ctl):
     assert d.values["SpoolPosition"] == vals[2] == pytest.approx(0.5, abs=1 / 32768)
 
 
-def test_init_reports_not_ready_status_word(db, node_ids):
-    node = ValveNode("ValveJ1", db, node_ids["ValveJ1"], 0, ValveConfig(init_time_s=0.01))
+def test_init_reports_not_ready_status_word(e2e, node_ids):
+    node = ValveNode("ValveJ1", e2e, node_ids["ValveJ1"], 0, ValveConfig(init_time_s=0.01))
     node.boot(0.0)
     assert node.amp.state == "INIT"
     assert node.status_code() == node.status_words.code("NOT_READY")

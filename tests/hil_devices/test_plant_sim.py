@@ -19,6 +19,7 @@ def start_sim(plant_params):
         from hil.plant_sim import PlantSimulator
 
         kw.setdefault("sync_timeout_s", 5.0)
+        kw.setdefault("bus_profile", "hdfra-e2e")
         sim = PlantSimulator(spec, plant_params, kw.pop("scenario", None), kw.pop("mode", "lockstep"),
                              kw.pop("seed", 0), **kw)
         sims.append(sim)

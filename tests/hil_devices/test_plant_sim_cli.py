@@ -31,13 +31,14 @@ def test_plant_command_answers_sync_with_every_expected_frame(bus_spec, controll
     truth = tmp_path / "truth.npz"
     summary = tmp_path / "summary.json"
     ctl = controller_factory(bus_spec)              # on a virtual bus: listen before the boot-up
-    th, out = run_cli_thread(["plant", "--bus", bus_spec, "--mode", "lockstep", "--scenario", "paper-nominal",
+    th, out = run_cli_thread(["plant", "--bus", bus_spec, "--bus-profile", "hdfra-e2e", "--mode", "lockstep",
+                              "--scenario", "paper-nominal",
                               "--seed", "3", "--sync-timeout", "0.5", "--truth", str(truth),
                               "--json", str(summary), "--quiet"])
     assert len(wait_boot_up(ctl, cantools_db)) == 10
     ctl.nmt("START")
     ctl.control_words(("DEVICE_MODE_ACTIVE",) * 3)
-    sched = default_schedule()
+    sched = default_schedule(profile="hdfra-e2e")
     n_sync = 45                                     # covers encoders (k=1,11,..) and valve status (k=3,23,43)
     for n in range(n_sync):
         frames = ctl.sync((0.002, 0.0, -0.001), expected=len(expected_ids(sched, cantools_db, n)))
@@ -54,7 +55,7 @@ def test_plant_command_answers_sync_with_every_expected_frame(bus_spec, controll
 
 def test_plant_command_duration_in_lockstep(bus_spec, controller_factory, cantools_db, tmp_path):
     ctl = controller_factory(bus_spec)
-    th, out = run_cli_thread(["plant", "--bus", bus_spec, "--duration", "0.02", "--quiet",
+    th, out = run_cli_thread(["plant", "--bus", bus_spec, "--bus-profile", "hdfra-e2e", "--duration", "0.02", "--quiet",
                               "--truth", str(tmp_path / "t.npz")])
     wait_boot_up(ctl, cantools_db)
     ctl.nmt("START")
