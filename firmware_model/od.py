@@ -138,6 +138,10 @@ class DeviceDictionary:
         """Reads of (index, sub) return ``fn()`` (the model's value, raw units)."""
         self._live[(index, sub)] = fn
 
+    def live_objects(self) -> set[tuple[int, int]]:
+        """(index, sub) of every object read from the model."""
+        return set(self._live)
+
     def pdo_source(self, index: int, sub: int, fn: Callable[[], object]) -> None:
         """A TPDO mapping (index, sub) takes ``fn()`` (the value sampled for the PDO)
         instead of the live value an SDO read returns."""
@@ -246,9 +250,10 @@ class DeviceDictionary:
             return obj.value if obj.value is not None else obj.default
 
     def variables(self):
-        """Every (index, sub, ODVariable) of the dictionary, in index order."""
+        """Every (index, sub, ODVariable) of the dictionary, in index order (from 0x1000:
+        below are the data type definitions and PDO dummy entries)."""
         for index in sorted(self.od.indices):
-            if self.node._hidden(index):
+            if index < 0x1000 or self.node._hidden(index):
                 continue
             top = self.od[index]
             if isinstance(top, objectdictionary.ODVariable):

@@ -78,3 +78,50 @@ def test_plant_command_reports_bad_options_in_one_line(argv, text, capsys):
     assert main(["plant", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and text in err[0]
+
+
+def test_plant_command_in_cia_commissioned_answers_sync_with_the_scheduled_tpdos(bus_spec, tmp_path):
+    """`--bus-profile cia --config FILE --commissioned`: node ids and SYNC counter from the
+    configuration's [bus] table, process data from the first SYNC after NMT START."""
+    import cantools
+
+    from hdfra_rt.can.bus import open_bus
+    from hdfra_rt.config.controller import DEFAULT_CONTROLLER_FILE
+
+    cfg = tmp_path / "controller.toml"
+    cfg.write_text(DEFAULT_CONTROLLER_FILE.read_text() + "\n[bus.node_id]\nEncoderJ2 = 0x25\n")
+    ctl = open_bus(bus_spec)
+    try:
+        th, out = run_cli_thread(["plant", "--bus", bus_spec, "--bus-profile", "cia", "--config", str(cfg),
+                                  "--commissioned", "--sync-timeout", "0.5", "--quiet"])
+        boot = [ctl.bus.recv(5.0) for _ in range(10)]
+        assert sorted(m.arbitration_id for m in boot) == sorted(
+            [0x710, 0x711, 0x712, 0x720, 0x725, 0x722, 0x730, 0x731, 0x732, 0x740])
+        assert all(bytes(m.data) == b"\x00" for m in boot)          # 1-byte boot-up
+        ctl.send_frame(0x000, bytes((1, 0)))                        # NMT START, all nodes
+        got = []
+        for k in range(12):
+            ctl.send_frame(0x080, bytes((k % 240 + 1,)))            # SYNC with counter (bus default 240)
+            frames = []
+            while True:
+                m = ctl.bus.recv(0.05)
+                if m is None:
+                    break
+                frames.append(m.arbitration_id)
+            got.append(frames)
+        th.join(20.0)
+        assert out["rc"] == 0
+    finally:
+        ctl.shutdown()
+    assert got[0] == [0x1B0, 0x1B1, 0x1B2]
+    assert got[1] == [0x1C0, 0x1A0, 0x1A5, 0x1A2]                  # EncoderJ2 moved to node 0x25
+    assert got[3] == [0x1C0, 0x190, 0x191, 0x192]
+    assert got[2] == got[4] == [0x1B0, 0x1B1, 0x1B2]
+
+
+def test_plant_command_rejects_an_unknown_bus_profile_in_one_line(capsys):
+    from hil.cli import main
+
+    assert main(["plant", "--bus", "virtual:x", "--bus-profile", "canopen-fd"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "canopen-fd" in err[0] and "cia" in err[0]
