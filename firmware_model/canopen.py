@@ -511,8 +511,12 @@ class CanopenNode:
         else:
             self.errors[e.code] = e.register
         if self.nmt.emcy_enabled:
+            # a condition the profile's DBC has no code for (cia: the amplifier's E-stop
+            # input) goes out as GENERIC; the log keeps its name
+            code = self.emcy_codes.code_of.get(e.code)
+            code = self.emcy_codes.code("GENERIC") if code is None else code
             vals = [0] * len(self._emcy_slots)
-            for slot, v in zip(self._emcy_slots, (self.emcy_codes.code(e.code), self.emcy_registers.code(e.register),
+            for slot, v in zip(self._emcy_slots, (code, self.emcy_registers.code(e.register),
                                                   int(e.mfr_code) & 0xFF, int(e.mfr_data) & 0xFFFFFFFF)):
                 vals[slot] = v
             self.tx_emcy.append((self.id_emcy, self.codec.encode(self.msg_emcy, vals)))

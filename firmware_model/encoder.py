@@ -127,7 +127,8 @@ class EncoderNode(CanopenNode):
         self.enc = JointEncoder(config)
         self.direction = 1                 # 0x6000 bit 0
         self.offset_counts = 0             # from the preset 0x6003
-        self.angle_now = 0.0               # joint angle at the last SYNC
+        self._angle = 0.0                  # joint angle now (observed), or read from _truth
+        self._truth = None
         self.position_value = 0            # 0x6004 as last sent
         super().__init__(name, prof, node_id, config, eds=eds)
         pos = prof.require("encoder.position", joint=self.joint + 1)
@@ -190,14 +191,25 @@ class EncoderNode(CanopenNode):
     def reset_application(self, t: float) -> None:
         self.enc.reset()
 
-    def observe(self, angle_rad: float) -> None:
+    @property
+    def angle_now(self) -> float:
         """The joint angle now (what an SDO read of 0x6004 measures between samples)."""
-        self.angle_now = angle_rad
+        t = self._truth
+        return self._angle if t is None else float(t.q[self.joint])
+
+    def observe(self, angle_rad: float) -> None:
+        self._truth = None
+        self._angle = float(angle_rad)
+
+    def watch(self, truth) -> None:
+        """Read the angle from a plant state object (``q``) updated in place."""
+        self._truth = truth
 
     def sample(self, angle_rad: float, t: float):
         """Sample on SYNC. hdfra-e2e: (status code, position rad as the frame carries it);
         cia: (position value 0x6004,)."""
-        self.angle_now = angle_rad
+        if self._truth is None:
+            self._angle = angle_rad
         c, status = self.enc.sample(angle_rad, t)
         self.emit(self.enc.emcy_out)
         if self.mapped:

@@ -295,7 +295,8 @@ class ValveNode(CanopenNode):
         self.joint = int(joint)
         self.amp = ValveAmplifier(config)
         self.spool_max_m = float(spool_max_m)
-        self.spool_now_m = 0.0                   # spool position at the last SYNC (actual value)
+        self._spool = 0.0                        # spool position now (actual value), or from _truth
+        self._truth = None
         self.full_scale_a = 0.0                  # coil current of a 100 % setpoint (0x2000)
         self.last_control_word = 0
         self.last_setpoint_raw = 0
@@ -385,6 +386,20 @@ class ValveNode(CanopenNode):
 
     def pdo_rx_ids(self) -> set[int]:
         return {self.rpdo.cob_id} if self.mapped else set()
+
+    @property
+    def spool_now_m(self) -> float:
+        t = self._truth
+        return self._spool if t is None else float(t.spool_m[self.joint])
+
+    @spool_now_m.setter
+    def spool_now_m(self, value: float) -> None:
+        self._truth = None
+        self._spool = float(value)
+
+    def watch(self, truth) -> None:
+        """Read the spool position from a plant state object (``spool_m``) updated in place."""
+        self._truth = truth
 
     def actual_value_raw(self) -> int:
         """0x6301 sub 1: spool position, fraction of full stroke x 16384 (INT16)."""

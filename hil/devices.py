@@ -226,6 +226,7 @@ class DeviceSet:
         self.control_words = self.valves[0].control_words
         self.measured = Measured()
         self._currents = np.zeros(3)
+        self._observed = None
         self._command_words = [self.control_words.code("DISABLED")] * 3
         self.booted = False
 
@@ -457,7 +458,8 @@ class DeviceSet:
         pdos = []
         fresh = []
         for node in self._tpdo_order:
-            if node.tpdo_due(node.last_sync_counter, t):
+            if node.nmt.state == "OPERATIONAL" and (node.tpdo.on_sync(node.last_sync_counter)
+                                                    or node.tpdo.on_timer(t)):
                 self._send_tpdo(node, truth, t, pdos, fresh)
         return SyncResult(self._collect(pdos if emit_frames else []), tuple(fresh), self.measured)
 
@@ -475,12 +477,13 @@ class DeviceSet:
             fresh.append(name)
 
     def observe(self, truth: PlantTruth) -> None:
-        """The plant now, as the devices see it between samples (SDO reads of the encoder
-        position and the spool actual value)."""
-        for e in self.encoders:
-            e.observe(float(truth.q[e.joint]))
-        for v in self.valves:
-            v.spool_now_m = float(truth.spool_m[v.joint])
+        """The plant state the devices see between samples (SDO reads of the encoder
+        position and the spool actual value): ``truth`` is read when asked, so it must be
+        the object the caller updates in place."""
+        if truth is not self._observed:
+            self._observed = truth
+            for n in (*self.encoders, *self.valves):
+                n.watch(truth)
 
     def poll(self, t: float, truth: PlantTruth | None = None) -> list:
         """Timers between SYNCs (realtime mode): heartbeats, heartbeat consumer, watchdog,
@@ -515,6 +518,13 @@ class DeviceSet:
         self._commands = [prof.require("valve.setpoint", joint=j + 1) for j in range(3)]
         self._command_words_ref = [prof.require("valve.control_word", joint=j + 1) for j in range(3)]
         self._q_setpoint = [signal_quant(self.db, r.message, r.signal) for r in self._commands]
+        self._command_layout = []
+        for sp, cw in zip(self._commands, self._command_words_ref):
+            if sp.message != cw.message:
+                raise ValueError(f"profile {prof.name}: setpoint and control word of a valve in one RPDO expected")
+            names = ctl.signal_names(sp.message)
+            self._command_layout.append((ctl.frame_id(sp.message), names.index(sp.signal), names.index(cw.signal),
+                                         [0.0] * len(names)))
         full = float(bus["valve_full_scale_current_a"])
         self._full_scale_a = full
         cpr = float(bus["encoder_counts_per_rev"])
@@ -582,14 +592,14 @@ class DeviceSet:
     def _send_command(self, j: int, current_a: float | None, t: float) -> None:
         """cia: the valve command RPDO the controller would send for valve j."""
         v = self.valves[j]
-        ref = self._commands[j]
         if current_a is None:
             frac = v.last_setpoint_raw / 16384.0
         else:
             frac = self._q_setpoint[j](current_a / self._full_scale_a)
-        vals = {ref.signal: frac, self._command_words_ref[j].signal: self._command_words[j]}
-        fid = self._ctl.frame_id(ref.message)
-        data = self._ctl.encode(ref.message, [vals[s] for s in self._ctl.signal_names(ref.message)])
+        fid, i_sp, i_cw, vals = self._command_layout[j]
+        vals[i_sp] = frac
+        vals[i_cw] = self._command_words[j]
+        data = self._ctl.encode(fid, vals)
         for n in self.consumers.get(fid, ()):
             n.on_frame(fid, data, t)
 
