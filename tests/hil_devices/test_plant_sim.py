@@ -245,15 +245,15 @@ def test_out_of_process_on_socketcan(controller_factory, cantools_db, tmp_path):
     if not spec.startswith("socketcan:"):
         pytest.skip("needs HDFRA_TEST_BUS=socketcan:vcan0 (inside the VM)")
     ctl = controller_factory(spec)
-    proc = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--bus", spec, "--mode", "lockstep",
-                             "--sync-timeout", "0.5", "--truth", str(tmp_path / "t.npz")])
+    proc = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--bus", spec, "--bus-profile", "hdfra-e2e",
+                             "--mode", "lockstep", "--sync-timeout", "0.5", "--truth", str(tmp_path / "t.npz")])
     try:
         # the plant process starts slowly under emulation: its boot-ups say it listens
         assert len(wait_boot_up(ctl, cantools_db, timeout_s=300.0)) == 10
         enable(ctl)
         from hdfra_rt.can.schedule import default_schedule
 
-        sched = default_schedule()
+        sched = default_schedule(profile="hdfra-e2e")
         for n in range(45):
             frames = ctl.sync((0.0, 0.0, 0.0), expected=len(_exp(sched, cantools_db, n)), timeout_s=5.0)
             check_answers(frames, n, sched, cantools_db, ctl.rx)
