@@ -2,8 +2,8 @@
 
 ``AnalogInputs`` is mixed into ``PressureNode`` and ``StrainNode`` (before
 ``CanopenNode``). The subclass names its roles (value 1, value 2, status) and the CiA
-303-2 unit codes it can report (``si_of_unit``: unit code -> SI value of the unit), and
-implements ``set_resolution(lsb)`` and ``range_of()`` on its model.
+303-2 unit codes it can report (``si_of_unit``: unit code -> SI value of the unit), keeps
+its model in ``dev`` and implements ``set_resolution(lsb)`` and ``range_of()`` on it.
 
 * profiles with mapped PDOs (``cia``, CiA 404 style): process values 0x7130 sub 1/2
   (INT16) in the unit 0x6131 (byte 3: decimal prefix, signed; byte 2: unit code) with
@@ -27,6 +27,13 @@ AI_NOT_VALID, AI_POSITIVE_OVERLOAD, AI_NEGATIVE_OVERLOAD = 1, 2, 4
 class AnalogInputs:
     roles: tuple[str, str, str] = ("", "", "")
     si_of_unit: dict[int, float] = {}
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)          # CanopenNode
+        self._fixed_frames()
+
+    def reset_application(self, t: float) -> None:
+        self.dev.reset()
 
     # ------------------------------------------------------------------ dictionary
     def setup_dictionary(self) -> None:
@@ -70,7 +77,7 @@ class AnalogInputs:
 
     # ------------------------------------------------------------------ frames
     def _fixed_frames(self) -> None:
-        """hdfra-e2e: the message, its slots and quantisation (after CanopenNode init)."""
+        """The node's message; hdfra-e2e: its slots and quantisation."""
         prof = self.profile
         refs = [prof.role(r) if r.startswith("strain") else prof.role(r, joint=self.joint + 1)
                 for r in self.roles]

@@ -94,7 +94,6 @@ class PressureNode(AnalogInputs, CanopenNode):
         self.joint = int(joint)
         self.dev = PressureTransducer(config, noise)
         super().__init__(name, profile, node_id, config, eds=eds)
-        self._fixed_frames()
         if not self.mapped:
             self.q_a, self.q_b = self.quants
 
@@ -103,9 +102,6 @@ class PressureNode(AnalogInputs, CanopenNode):
 
     def range_of(self) -> tuple[float, float]:
         return self.dev.cfg.range_min_pa, self.dev.cfg.range_max_pa
-
-    def reset_application(self, t: float) -> None:
-        self.dev.reset()
 
     def sample(self, pa: float, pb: float, t: float):
         """Sample on SYNC. hdfra-e2e: (status code, pressure A, pressure B) as the frame

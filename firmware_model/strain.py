@@ -117,7 +117,6 @@ class StrainNode(AnalogInputs, CanopenNode):
         self.joint = 0
         self.dev = StrainGauges(G, config, noise)
         super().__init__(name, profile, node_id, config, eds=eds)
-        self._fixed_frames()
         if not self.mapped:
             self.q1, self.q2 = self.quants
 
@@ -127,9 +126,6 @@ class StrainNode(AnalogInputs, CanopenNode):
     def range_of(self) -> tuple[float, float]:
         r = self.dev.cfg.range_strain
         return -r, r
-
-    def reset_application(self, t: float) -> None:
-        self.dev.reset()
 
     def sample(self, p1: float, p2: float, t: float):
         """Sample on SYNC. hdfra-e2e: (status code, strain 1, strain 2) as the frame carries

@@ -69,6 +69,27 @@ def bus_spec() -> str:
     return fresh_bus_spec()
 
 
+@pytest.fixture
+def sims(plant_params):
+    """``make(spec, bus_profile, **kw)``: a PlantSimulator started in a thread (lockstep,
+    seed 0, nominal scenario unless given), stopped after the test."""
+    made = []
+
+    def make(spec, bus_profile, **kw):
+        from hil.plant_sim import PlantSimulator
+
+        kw.setdefault("sync_timeout_s", 5.0)
+        sim = PlantSimulator(spec, plant_params, kw.pop("scenario", None), kw.pop("mode", "lockstep"),
+                             kw.pop("seed", 0), bus_profile=bus_profile, **kw)
+        made.append(sim)
+        return sim.start()
+
+    yield make
+    for s in made:
+        s.stop()
+        s.join(10.0)
+
+
 class ControllerSide:
     """The controller's end of the bus, reduced to what the tests need: NMT, control
     words, SYNC + setpoints, and collecting the answers to one SYNC."""

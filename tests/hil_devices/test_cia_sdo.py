@@ -26,21 +26,8 @@ def kind_of(node: str) -> str:
 
 
 @pytest.fixture
-def sim_factory(plant_params):
-    sims = []
-
-    def start(spec, **kw):
-        from hil.plant_sim import PlantSimulator
-
-        kw.setdefault("sync_timeout_s", 5.0)
-        sim = PlantSimulator(spec, plant_params, None, "lockstep", 0, **kw)
-        sims.append(sim)
-        return sim.start()
-
-    yield start
-    for s in sims:
-        s.stop()
-        s.join(10.0)
+def sim_factory(sims):
+    return lambda spec, **kw: sims(spec, kw.pop("bus_profile"), **kw)
 
 
 @contextmanager

@@ -12,23 +12,8 @@ DT = 1e-3
 
 
 @pytest.fixture
-def start_sim(plant_params):
-    sims = []
-
-    def start(spec, **kw):
-        from hil.plant_sim import PlantSimulator
-
-        kw.setdefault("sync_timeout_s", 5.0)
-        kw.setdefault("bus_profile", "hdfra-e2e")
-        sim = PlantSimulator(spec, plant_params, kw.pop("scenario", None), kw.pop("mode", "lockstep"),
-                             kw.pop("seed", 0), **kw)
-        sims.append(sim)
-        return sim.start()
-
-    yield start
-    for s in sims:
-        s.stop()
-        s.join(10.0)
+def start_sim(sims):
+    return lambda spec, **kw: sims(spec, kw.pop("bus_profile", "hdfra-e2e"), **kw)
 
 
 def enable(ctl):
