@@ -166,3 +166,16 @@ def test_without_commissioning_the_cia_devices_send_no_process_data(setup):
     for k, res in drive(ds, plant, n=30):
         assert res.fresh == () and all(fid >= 0x700 or fid < 0x180 for fid, _ in res.frames)
     assert not any(n.tx_emcy for n in ds.nodes)
+
+
+def test_the_devices_receive_ids_cover_sdo_rpdos_sync_nmt_and_heartbeat(setup):
+    """What the plant simulator gives SocketCAN as kernel filters (``DeviceSet.rx_ids``)."""
+    ds, _ = setup(start=False)
+    ids = set(ds.rx_ids)
+    assert {0x000, 0x080, 0x701} <= ids
+    assert {0x600 + n.node_id for n in ds.nodes} <= ids              # SDO requests
+    assert {0x200 + v.node_id for v in ds.valves} <= ids             # RPDO1 (ValveCommandJx)
+    v = ds.valves[0]
+    v.od.write(0x1400, 1, 0x80000000 | 0x2F0)                         # an RPDO moved to another id
+    assert 0x2F0 in ds.rx_ids and ds.accepts(0x2F0)
+
