@@ -2,8 +2,9 @@
 
 `make_controller_worker(bus, config, schedule)` validates the controller configuration,
 builds the composite controller with its reference, the compiled codec of the configured
-bus profile ([bus] table), the safety supervisor and the CAN node, boots the devices
-(boot-up heartbeats, NMT START) and returns the node; the loop then calls its `io_and_step` every substep (SYNC, this SYNC's
+bus profile ([bus] table), the safety supervisor and the CAN node, commissions the
+devices over SDO (boot wait, identity checks, heartbeats, PDO mappings and transmission
+types, valve modes: hdfra_rt.commissioning), starts them (NMT START) and returns the node; the loop then calls its `io_and_step` every substep (SYNC, this SYNC's
 process data, controller, safety chain, setpoints) and `safe_stop` at the end.
 
 The reference is the paper's trajectory by default ([reference] of the controller file is
@@ -37,10 +38,16 @@ def make_controller_worker(bus, config, schedule):
     table = paper_reference_table(os.environ.get("HDFRA_TRAJECTORY"), seconds, cfg.substep_s)
     ctrl = make_controller("cc", cfg)
     ctrl.set_reference(table, cfg.substep_s)
+    from .commissioning.sdo import commission
+
     profile = cfg.bus.profile()
     codec = ControllerCodec(profile, bus=cfg.bus)
-    node = ControllerNode(bus, ctrl, profile.schedule(cfg.major_period_s, cfg.substeps), codec)
+    bus_schedule = profile.schedule(cfg.major_period_s, cfg.substeps)
+    node = ControllerNode(bus, ctrl, bus_schedule, codec)
     node.attach_supervisor(Supervisor(codec=codec, major_period_s=cfg.major_period_s, substeps=cfg.substeps,
                                       current_limit_a=cfg["limits.valve_current_max_a"]))
-    node.boot(cfg.bus.boot_timeout_s)
+    # every device checked and configured over SDO, then NMT START (nothing is started if
+    # any device fails: a one-line CommissioningError, exit 2)
+    commission(bus, cfg, profile, schedule=bus_schedule)
+    node.send_heartbeat()
     return node

@@ -23,6 +23,7 @@ import numpy as np
 
 from hdfra_rt.can.bus import open_bus
 from hdfra_rt.can.codec import ControllerCodec
+from hdfra_rt.commissioning.sdo import commission
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
 from hdfra_rt.errors import DeviceError, UserError
@@ -65,6 +66,11 @@ def _plant_process(spec: str, scenario, mode: str, seed: int, duration: float, t
         cmd += ["--plant", plant_file]
     for s in plant_set:
         cmd += ["--set", s]
+    # the devices speak the controller's bus profile, with its node ids and SYNC counter
+    bus_toml = os.path.join(os.path.dirname(truth_path), "bus.toml")
+    with open(bus_toml, "w") as fh:
+        fh.write(ctrl_cfg.bus.to_toml())
+    cmd += ["--bus-profile", ctrl_cfg.bus.profile_name, "--config", bus_toml]
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
@@ -115,7 +121,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
                              duration_s=duration + h if mode == "lockstep" else None,
                              major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps,
                              record_frames=False, injector=injector, sync_timeout_s=10.0,
-                             bus_profile=profile)
+                             bus_profile=profile, bus_settings=ctrl_cfg.bus)
         sim.start()
         sim.ready.wait(5.0)
     else:
@@ -137,7 +143,12 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     wall0 = time.perf_counter()
     try:
         try:
-            node.boot(BOOT_TIMEOUT_S if transport == "virtual" else 300.0)
+            # as deployed: every device checked and configured over SDO, then NMT START
+            # (hdfra_rt.commissioning; the devices start with their EDS defaults)
+            commission(bus, ctrl_cfg, profile, schedule=schedule,
+                       boot_timeout_s=BOOT_TIMEOUT_S if transport == "virtual" else 300.0,
+                       progress=lambda line: None)
+            node.send_heartbeat()
         except DeviceError:
             if proc is not None and proc.poll() is not None:
                 raise DeviceError(f"the plant process exited: {proc.stderr.read().strip()[-500:]}") from None
@@ -166,6 +177,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     truth = sim.ground_truth() if sim is not None else _load_truth(truth_path, proc)
     res = _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mode, table, truth, rec,
                               node, wall, bus_stats, schedule, timing)
+    res.summary["bus_profile"] = profile.name
     res.summary["safety"] = supervisor.results()
     res.summary["faults"] = _fault_results(injector, supervisor, timing, h, truth, sim)
     return res
@@ -272,7 +284,6 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
     load = schedule.report()
     bus_stats["load_1mbit"] = load.get("load_1mbit")
     res.summary["bus"] = bus_stats
-    res.summary["bus_profile"] = profile.name
     if timing is not None:
         res.summary["timing"] = timing
     return res

@@ -167,7 +167,9 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
     n = int(round(duration / h))
     plant = Plant(plant_params)
     rest = plant.reset(scenario.gamma0)
-    devices = DeviceSet(plant_params, configs=device_configs, seed=scenario.seed,
+    # the devices in the controller's bus profile, configured as its commissioning plan
+    # says (boot(start_operational=True) applies the plan to their dictionaries)
+    devices = DeviceSet(plant_params, bus=ctrl_cfg.bus, configs=device_configs, seed=scenario.seed,
                         major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps)
     devices.boot(0.0, start_operational=True, initial_current_a=rest.hold_current_a)
     truth = PlantTruth()

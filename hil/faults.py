@@ -19,7 +19,8 @@ Grammar of one ``--fault SPEC`` (repeatable; docs/safety.md has the table)::
                                strain-timeout, valve-status-timeout:J3)
     sensor-stuck:pressure-J1@2s   the node repeats its last reading (encoder-Jx, pressure-Jx, strain)
     sensor-nan:encoder-J1@2s      a NaN inside the sensor: status ALARM/FAULT, EMCY SENSOR, value at
-                                  the signal's lower end (NaN cannot travel in an integer signal)
+                                  the signal's lower end (NaN cannot travel in an integer signal);
+                                  cia: EMCY and the device's alarm / AI status object only
     sensor-range:pressure-J2@2s   a reading beyond the sensor's range (,value=X): clamped, status
                                   OVER_RANGE (encoder: ALARM), EMCY
     node-silence:ValveJ1@2s       no frame at all from the node (TPDO, heartbeat, EMCY)
@@ -494,6 +495,10 @@ class FaultInjector:
             setter = dev.set_alarm if typ == "encoder" else dev.set_fault
             setter(True)
             st.undo.append(lambda: setter(False))
+            if getattr(node, "mapped", False):
+                # cia: the device reports the fault (EMCY, its alarm / AI status object);
+                # its PDO keeps an integer process value, there is no status field to carry it
+                return
             if typ == "encoder":
                 lo = (node.q_pos.phys_lo,)
             elif typ == "pressure":

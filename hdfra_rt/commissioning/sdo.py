@@ -590,7 +590,7 @@ def _settings_and_timing(cfg):
 
 
 def commission(bus, cfg, profile=None, *, schedule=None, dry_run: bool = False, start: bool = True,
-               progress: Progress | None = None,
+               progress: Progress | None = None, boot_timeout_s: float | None = None,
                on_result: Callable[[StepResult], None] | None = None) -> CommissioningReport:
     """Commission every device node of the bus profile on the open ``bus`` (a CanBus or a
     python-can bus) with the [bus] settings of ``cfg`` (ControllerConfig, BusSettings or a
@@ -602,6 +602,7 @@ def commission(bus, cfg, profile=None, *, schedule=None, dry_run: bool = False, 
     schedule with the configuration's [schedule] major cycle and substeps). ``dry_run``: read and check only;
     write nothing, start nothing. ``start=False``: everything but the NMT START (the caller
     starts the nodes). ``progress``: status lines while waiting (default: stderr);
+    ``boot_timeout_s``: overrides bus.boot_timeout_s (inf = forever);
     ``on_result``: called with every ``StepResult`` as it completes.
 
     Returns the ``CommissioningReport``; raises ``CommissioningError`` (with ``.report``: what
@@ -618,7 +619,8 @@ def commission(bus, cfg, profile=None, *, schedule=None, dry_run: bool = False, 
     t0 = time.monotonic()
     try:
         with SdoLink(bus, settings["sdo_timeout_s"]) as link:
-            report.boot = wait_for_nodes(link, device_ids, settings.boot_timeout_s, progress)
+            wait = settings.boot_timeout_s if boot_timeout_s is None else boot_timeout_s
+            report.boot = wait_for_nodes(link, device_ids, wait, progress)
             report.t_boot_s = time.monotonic() - t0
             t1 = time.monotonic()
             try:

@@ -113,6 +113,24 @@ class BusSettings:
     def identity(self, kind: str) -> dict[str, int]:
         return {k: self[f"identity.{kind}.{k}"] for k in ("vendor_id", "product_code", "revision_min", "device_type")}
 
+    def to_toml(self) -> str:
+        """These settings as a controller TOML holding only its [bus] tables (a plant
+        process started for a HIL run gets the controller's node ids and SYNC this way)."""
+        def lit(v):
+            if isinstance(v, bool):
+                return "true" if v else "false"
+            if isinstance(v, str):
+                return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+            if isinstance(v, (list, tuple)):
+                return "[" + ", ".join(lit(x) for x in v) + "]"
+            return repr(v)
+
+        tables: dict[str, list[str]] = {}
+        for key, value in sorted(self.values.items()):
+            table, _, leaf = key.rpartition(".")
+            tables.setdefault(table, []).append(f"{leaf} = {lit(value)}")
+        return "\n".join(f"[{t}]\n" + "\n".join(rows) + "\n" for t, rows in tables.items())
+
     @property
     def boot_timeout_s(self) -> float:
         t = self["boot_timeout_s"]

@@ -1,8 +1,9 @@
 """Each fault class through the real device models (hil.devices.DeviceSet, the
 firmware models), the injector, the controller's codec and the supervisor, in lockstep
 without a bus: detected within 3 major cycles (30 ms) of the injector's recorded onset,
-and the safe command in force in the same substep. The HIL harness repeats this with
-the plant and the controller process (docs/safety.md)."""
+and the safe command in force in the same substep, in both bus profiles (the E2E faults:
+hdfra-e2e only). The HIL harness repeats this with the plant and the controller process
+(docs/safety.md)."""
 import math
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 pytest.importorskip("hil.devices")
 
 from hdfra_rt.can.codec import CommandBuffer, ControllerCodec, MeasurementBuffer
+from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.safety.supervisor import SAFETY_TRIPPED, Supervisor
 from hil.devices import DeviceSet, PlantTruth
 from hil.faults import ErrorFrame, FaultInjector
@@ -19,12 +21,16 @@ DT = 0.001
 BAR_S = 0.030
 
 
+BUS = load_controller_config().bus
+
+
 class Rig:
-    def __init__(self, specs, seed=0):
-        self.devices = DeviceSet(seed=seed)
+    def __init__(self, specs, seed=0, profile="hdfra-e2e"):
+        prof = BUS.profile(profile)
+        self.devices = DeviceSet(profile=prof, bus=BUS, seed=seed)
         self.devices.boot(0.0, start_operational=True, initial_current_a=(0.0, 0.0, 0.0))
-        self.inj = FaultInjector(specs, seed)
-        self.rx = ControllerCodec(self.devices.db)
+        self.inj = FaultInjector(specs, seed, profile=prof)
+        self.rx = ControllerCodec(prof, bus=BUS)
         self.sup = Supervisor(codec=self.rx)
         self.meas = MeasurementBuffer()
         self.cmd = CommandBuffer()
@@ -101,9 +107,37 @@ FAULTS = [
 ]
 
 
-@pytest.mark.parametrize("spec, causes", FAULTS, ids=[f[0] for f in FAULTS])
-def test_fault_detected_within_three_major_cycles(spec, causes):
-    rig = Rig([spec]).run(1.5)
+#: cia: no CRC, no alive counter, no E-stop frame (duplicates and a reordered frame carry
+#: the same values: nothing to detect); status conditions arrive as EMCY; the external
+#: E-stop is an NMT STOP from another master
+CIA_FAULTS = [
+    ("drop:EncoderJ2@1.0s+0.5s", {"timeout"}),
+    ("encoder-timeout:J3@1.0s", {"timeout"}),
+    ("pressure-timeout:J1@1.0s", {"timeout"}),
+    ("strain-timeout@1.0s", {"timeout"}),
+    ("timeout:ValveStatusJ2@1.0s", {"timeout"}),
+    ("delay:5ms@1.0s", {"late_frame"}),
+    ("sensor-stuck:pressure-J1@1.0s", {"sensor_stuck"}),
+    ("sensor-stuck:encoder-J1@1.0s", {"sensor_stuck"}),
+    ("sensor-nan:encoder-J2@1.0s", {"emcy"}),
+    ("sensor-nan:pressure-J3@1.0s", {"emcy"}),
+    ("sensor-nan:strain@1.0s", {"emcy"}),
+    ("sensor-range:pressure-J2@1.0s", {"emcy", "pressure_limit"}),
+    ("sensor-range:encoder-J1@1.0s", {"emcy", "position_limit", "velocity_limit"}),
+    ("sensor-range:strain@1.0s", {"emcy"}),
+    ("node-silence:ValveJ1@1.0s", {"timeout"}),
+    ("node-silence:PressureJ2@1.0s", {"timeout"}),
+    ("amp-fault:J3@1.0s", {"emcy"}),
+    ("estop@1.0s", {"node_state", "timeout", "valve_state"}),
+    ("bus-error@1.0s+0.1s", {"bus_errors"}),
+    ("kill-plant@1.0s", {"timeout"}),
+]
+CASES = [("hdfra-e2e", *f) for f in FAULTS] + [("cia", *f) for f in CIA_FAULTS]
+
+
+@pytest.mark.parametrize("profile, spec, causes", CASES, ids=[f"{c[0]}-{c[1]}" for c in CASES])
+def test_fault_detected_within_three_major_cycles(profile, spec, causes):
+    rig = Rig([spec], profile=profile).run(1.5)
     rec = rig.inj.records()[0]
     assert rec["onset_s"] is not None
     assert rig.t_trip is not None, f"{spec}: not detected"
@@ -113,15 +147,16 @@ def test_fault_detected_within_three_major_cycles(spec, causes):
     assert rig.sup.safe_frames()[-1][0] == "Nmt"
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_five_percent_drops_through_the_device_models_never_trip(seed):
-    rig = Rig(["drop:0.05"], seed=seed).run(6.0)
+@pytest.mark.parametrize("profile, seed", [("hdfra-e2e", 0), ("hdfra-e2e", 1), ("cia", 0)])
+def test_five_percent_drops_through_the_device_models_never_trip(profile, seed):
+    rig = Rig(["drop:0.05"], seed=seed, profile=profile).run(6.0)
     assert rig.t_trip is None, rig.sup.first_cause()
     assert rig.inj.records()[0]["affected"] > 500
 
 
-def test_amp_fault_valve_in_fail_safe_and_reported():
-    rig = Rig(["amp-fault:J1@1.0s"]).run(1.2, stop=False)
+@pytest.mark.parametrize("profile", ["hdfra-e2e", "cia"])
+def test_amp_fault_valve_in_fail_safe_and_reported(profile):
+    rig = Rig(["amp-fault:J1@1.0s"], profile=profile).run(1.2, stop=False)
     assert rig.devices.valve_states[0] == "FAULT_DISABLED"
     ev = [e for e in rig.sup.events() if e["kind"] in ("trip", "cause")]
     assert {"emcy", "valve_fault"} <= {e["cause"] for e in ev}
