@@ -128,7 +128,7 @@ class DeviceDictionary:
         self._apply: dict[int, Callable[[int, object], None]] = {}
         self._check: dict[int, Callable[[int, object], None]] = {}
         self._out: list[bytes] = []
-        self._segmented = False                      # a segmented transfer is in progress
+        self._segmented: int | None = None           # the segment request a transfer in progress expects
         self.requests = 0
         self.aborts: list[tuple[int, int, int]] = []  # (index, sub, code) answered
         self.bad_frames = 0
@@ -177,16 +177,17 @@ class DeviceDictionary:
         ccs = data[0] & 0xE0
         if ccs in _INITIATE or ccs not in _SEGMENT + (sdo_c.REQUEST_ABORTED,):
             srv._index, srv._subindex = struct.unpack_from("<HB", data, 1)
-        if ccs in _SEGMENT and not self._segmented:
+        if ccs in _SEGMENT and ccs != self._segmented:
             srv._index = srv._index or 0
             srv._subindex = srv._subindex or 0
-            srv.abort(ABORT_COMMAND)       # a segment without an initiated transfer
+            self._segmented = None
+            srv.abort(ABORT_COMMAND)       # a segment of no initiated transfer (or of the other one)
         elif ccs == sdo_c.REQUEST_ABORTED:
-            self._segmented = False
+            self._segmented = None
             srv.request_aborted(data)
         else:
             if ccs in _INITIATE:
-                self._segmented = False
+                self._segmented = None
             try:
                 srv.on_request(srv.rx_cobid, bytearray(data), t)
             except Exception:  # noqa: BLE001 - a device answers, it never crashes on a frame
@@ -200,18 +201,19 @@ class DeviceDictionary:
     def _track(self, req: bytes, resp: bytes) -> None:
         """Whether a segmented transfer goes on after this request/response pair."""
         ccs, scs = req[0] & 0xE0, resp[0] & 0xE0
+        up, down = sdo_c.REQUEST_SEGMENT_UPLOAD, sdo_c.REQUEST_SEGMENT_DOWNLOAD
         if scs == sdo_c.RESPONSE_ABORTED:
-            self._segmented = False
+            self._segmented = None
             index, sub, code = struct.unpack_from("<HBL", resp, 1)
             self.aborts.append((index, sub, code))
         elif ccs in (sdo_c.REQUEST_UPLOAD, sdo_c.REQUEST_BLOCK_UPLOAD):
-            self._segmented = not resp[0] & sdo_c.EXPEDITED
+            self._segmented = None if resp[0] & sdo_c.EXPEDITED else up
         elif ccs == sdo_c.REQUEST_DOWNLOAD:
-            self._segmented = not req[0] & sdo_c.EXPEDITED
-        elif ccs == sdo_c.REQUEST_SEGMENT_UPLOAD:
-            self._segmented = not resp[0] & sdo_c.NO_MORE_DATA
-        elif ccs == sdo_c.REQUEST_SEGMENT_DOWNLOAD:
-            self._segmented = not req[0] & sdo_c.NO_MORE_DATA
+            self._segmented = None if req[0] & sdo_c.EXPEDITED else down
+        elif ccs == up:
+            self._segmented = None if resp[0] & sdo_c.NO_MORE_DATA else up
+        elif ccs == down:
+            self._segmented = None if req[0] & sdo_c.NO_MORE_DATA else down
 
     # ------------------------------------------------------------------ local access
     def obj(self, index: int, sub: int = 0):

@@ -142,6 +142,26 @@ def test_a_write_only_object_answers_write_only(plant_params):
     assert fid == 0x5A0 and struct.unpack_from("<BHBL", data) == (0x80, 0x6003, 0, 0x06010001)
 
 
+def test_a_segment_of_no_transfer_or_of_the_other_direction_is_an_unknown_command():
+    from firmware_model.encoder import EncoderNode
+
+    node = EncoderNode("EncoderJ1", "cia", 0x20, 0)
+    node.boot(0.0)
+
+    def ask(req):
+        node.on_frame(0x620, req, 0.0)
+        (_, data), = node.tx_sdo
+        node.tx_sdo.clear()
+        return data
+
+    assert ask(bytes((0x60,)) + bytes(7))[0] == 0x80                          # upload segment, no transfer
+    assert ask(struct.pack("<BHBL", 0x40, 0x1008, 0, 0))[0] == 0x41           # segmented upload begins
+    resp = ask(bytes((0x00,)) + bytes(7))                                     # a download segment instead
+    assert struct.unpack_from("<BHBL", resp) == (0x80, 0x1008, 0, 0x05040001)
+    assert ask(struct.pack("<BHBL", 0x40, 0x1008, 0, 0))[0] == 0x41           # a new transfer works
+    assert ask(bytes((0x60,)) + bytes(7))[0] & 0xE0 == 0x00                   # its first segment
+
+
 def test_no_sdo_in_stopped(plant_params):
     from firmware_model.encoder import EncoderNode
 
