@@ -485,6 +485,13 @@ class DeviceSet:
             for n in (*self.encoders, *self.valves):
                 n.watch(truth)
 
+    @property
+    def event_driven(self) -> bool:
+        """Some device has an event-driven TPDO with its event timer running (then ``poll``
+        needs the plant state)."""
+        return self.mapped and any(n.tpdo.valid and n.tpdo.transmission_type >= 254 and n.tpdo.event_timer_ms > 0
+                                   for n in self.nodes)
+
     def poll(self, t: float, truth: PlantTruth | None = None) -> list:
         """Timers between SYNCs (realtime mode): heartbeats, heartbeat consumer, watchdog,
         and (with ``truth``) event-driven TPDOs whose event timer elapsed."""

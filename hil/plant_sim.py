@@ -276,7 +276,8 @@ class PlantSimulator:
                     t = now - self._t0
                     self._advance_to(t)
                     self._t_dev = t
-                    self._send(self.devices.poll(t, self._truth.read(self.sim)))
+                    truth = self._truth.read(self.sim) if self.devices.event_driven else None
+                    self._send(self.devices.poll(t, truth))
                 if self._done():
                     self.end_reason = "duration"
                     break

@@ -179,3 +179,20 @@ def test_the_devices_receive_ids_cover_sdo_rpdos_sync_nmt_and_heartbeat(setup):
     v.od.write(0x1400, 1, 0x80000000 | 0x2F0)                         # an RPDO moved to another id
     assert 0x2F0 in ds.rx_ids and ds.accepts(0x2F0)
 
+
+
+def test_event_driven_tpdos_between_syncs_in_realtime(setup):
+    from hil.devices import PlantTruth
+
+    ds, plant = setup()
+    p = ds.pressures[2]
+    assert not ds.event_driven
+    p.od.write(0x1800, 1, 0x80000000 | p.tpdo.cob_id)
+    p.od.write(0x1800, 2, 255)
+    p.od.write(0x1800, 5, 5)                                    # every 5 ms, no SYNC needed
+    p.od.write(0x1800, 1, p.tpdo.cob_id)
+    assert ds.event_driven
+    truth = PlantTruth().read(plant.sim)
+    sent = [k for k in range(1, 16) if any(fid == 0x1B2 for fid, _ in ds.poll(k * DT, truth))]
+    assert sent == [5, 10, 15]
+    assert ds.measured.p_a_pa[2] == pytest.approx(truth.pa[2], abs=8e3)
