@@ -86,6 +86,7 @@ cdef class ControllerNode:
     cdef public double answer_timeout_s
     cdef readonly long late_frames
     cdef public double burst_gap_s     # lockstep: quiet time that ends a SYNC's answer burst
+    cdef public bint expect_losses     # lockstep: frames may be lost (faults injected): do not wait out a lost one
     cdef long quiet_substeps
     cdef readonly double burst_mean_s   # mean time from SYNC to its last answer (EWMA)
     cdef object clock
@@ -153,6 +154,7 @@ cdef class ControllerNode:
         self.lockstep_timeout_s = 2.0
         self.answer_timeout_s = 0.0008
         self.burst_gap_s = 0.005
+        self.expect_losses = True
         self.quiet_substeps = 0
         self.burst_mean_s = 0.0
         self.clock = None
@@ -396,6 +398,11 @@ cdef class ControllerNode:
     cdef void _lockstep_wait(self, double timeout_s):
         cdef long missing0 = self.missing_frames
         cdef double first = timeout_s
+        if not self.expect_losses and self.t_trip < 0:
+            # nothing is lost on a bus without injected faults: every answer comes, however
+            # slow the machine is (a loaded host must not turn into "missing frames")
+            self.wait_for(self.expected[self.k % self.hyper], timeout_s, True, -1.0)
+            return
         # a dead or silent bus (a fault) is found once; after that, and in the safe
         # state, do not stall the run on frames that will not come
         if self.t_trip >= 0 or self.quiet_substeps > 0:

@@ -154,6 +154,8 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
                 raise DeviceError(f"the plant process exited: {proc.stderr.read().strip()[-500:]}") from None
             raise
         node.lockstep = mode == "lockstep"
+        # without injected faults no frame is lost: lockstep waits for every answer
+        node.expect_losses = injector is not None
         node.lockstep_timeout_s = 2.0 if transport == "virtual" else 30.0
         node.burst_gap_s = 0.005      # a floor: the node adapts it to the machine's speed
         timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress)
