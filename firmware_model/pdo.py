@@ -129,6 +129,12 @@ class _Pdo:
             self._check_entry(*mapping_entry(value))
 
     def _check_entry(self, index: int, sub: int, bits: int) -> None:
+        if self.direction == "rpdo" and index in DUMMY_BITS:
+            # CiA 301 dummy mapping: skip a field of a frame several devices share (the
+            # EDS's [DummyUsage] says which data types the device accepts as dummies)
+            if index not in self.od.od or bits != DUMMY_BITS[index] or sub != 0:
+                raise SdoAbortedError(ABORT_CANNOT_MAP)
+            return
         if index not in self.od.od:
             raise SdoAbortedError(ABORT_NO_OBJECT)
         try:
@@ -245,6 +251,10 @@ class Rpdo(_Pdo):
         fields = []
         shift = 0
         for index, sub, bits in self.entries:
+            if index in DUMMY_BITS:
+                fields.append((index, sub, shift, (1 << bits) - 1, 0))
+                shift += bits
+                continue
             obj = self.od.obj(index, sub)
             signed = obj.data_type in _SIGNED
             fields.append((index, sub, shift, (1 << bits) - 1, (1 << (bits - 1)) if signed else 0))
@@ -259,6 +269,8 @@ class Rpdo(_Pdo):
         acc = int.from_bytes(data, "little")
         out = []
         for index, sub, shift, mask, sign in self._fields:
+            if index in DUMMY_BITS:
+                continue                     # another device's field
             v = (acc >> shift) & mask
             if sign and v & sign:
                 v -= mask + 1
@@ -267,3 +279,5 @@ class Rpdo(_Pdo):
 
 
 _SIGNED = (0x2, 0x3, 0x4, 0x15)     # INTEGER8/16/32/64 (CiA 301 data types)
+#: CiA 301 data types usable as RPDO dummy entries, with their bit length
+DUMMY_BITS = {0x0002: 8, 0x0003: 16, 0x0004: 32, 0x0005: 8, 0x0006: 16, 0x0007: 32}

@@ -348,17 +348,16 @@ class DeviceSet:
             return
         if k is None:
             k = int(round(t / self.substep_s))
-        for j, cmd in enumerate(self._commands):
-            if self.schedule.is_due(cmd.message, k):
-                self._send_command(j, float(currents_a[j]), t)
+        due = [j for j, cmd in enumerate(self._commands) if self.schedule.is_due(cmd.message, k)]
+        if due:
+            self._send_commands(due, [float(c) for c in currents_a], t)
 
     def set_control_words(self, words, t: float) -> list:
         """Direct mode: control words (names of the DBC ControlWord table, or codes)."""
         if self.mapped:
             for j, w in enumerate(words):
-                code = self.control_words.code(w) if isinstance(w, str) else int(w)
-                self._command_words[j] = code
-                self._send_command(j, None, t)
+                self._command_words[j] = self.control_words.code(w) if isinstance(w, str) else int(w)
+            self._send_commands(range(3), None, t)
             return self._collect([])
         for v in self.valves:
             w = words[v.joint]
@@ -526,12 +525,14 @@ class DeviceSet:
         self._command_words_ref = [prof.require("valve.control_word", joint=j + 1) for j in range(3)]
         self._q_setpoint = [signal_quant(self.db, r.message, r.signal) for r in self._commands]
         self._command_layout = []
+        frames: dict[int, list] = {}        # one values list per frame: a shared RPDO has every valve's slot
         for sp, cw in zip(self._commands, self._command_words_ref):
             if sp.message != cw.message:
                 raise ValueError(f"profile {prof.name}: setpoint and control word of a valve in one RPDO expected")
             names = ctl.signal_names(sp.message)
-            self._command_layout.append((ctl.frame_id(sp.message), names.index(sp.signal), names.index(cw.signal),
-                                         [0.0] * len(names)))
+            fid = ctl.frame_id(sp.message)
+            vals = frames.setdefault(fid, [0.0] * len(names))
+            self._command_layout.append((fid, names.index(sp.signal), names.index(cw.signal), vals))
         full = float(bus["valve_full_scale_current_a"])
         self._full_scale_a = full
         cpr = float(bus["encoder_counts_per_rev"])
@@ -596,19 +597,27 @@ class DeviceSet:
                 m.valve_current_a[j] = x
         return w[0]
 
-    def _send_command(self, j: int, current_a: float | None, t: float) -> None:
-        """cia: the valve command RPDO the controller would send for valve j."""
-        v = self.valves[j]
-        if current_a is None:
-            frac = v.last_setpoint_raw / 16384.0
-        else:
-            frac = self._q_setpoint[j](current_a / self._full_scale_a)
-        fid, i_sp, i_cw, vals = self._command_layout[j]
-        vals[i_sp] = frac
-        vals[i_cw] = self._command_words[j]
-        data = self._ctl.encode(fid, vals)
-        for n in self.consumers.get(fid, ()):
-            n.on_frame(fid, data, t)
+    def _send_commands(self, joints, currents_a, t: float) -> None:
+        """cia: the valve command RPDO(s) the controller would send for ``joints`` (each
+        frame once, after every valve it carries has its slot: a shared RPDO holds all
+        three). ``currents_a`` None: the setpoints last sent."""
+        sent = []
+        for j in joints:
+            v = self.valves[j]
+            if currents_a is None:
+                frac = v.last_setpoint_raw / 16384.0
+            else:
+                frac = self._q_setpoint[j](currents_a[j] / self._full_scale_a)
+            fid, i_sp, i_cw, vals = self._command_layout[j]
+            vals[i_sp] = frac
+            vals[i_cw] = self._command_words[j]
+            if fid not in sent:
+                sent.append(fid)
+        for fid in sent:
+            vals = next(lay[3] for lay in self._command_layout if lay[0] == fid)
+            data = self._ctl.encode(fid, vals)
+            for n in self.consumers.get(fid, ()):
+                n.on_frame(fid, data, t)
 
     # ------------------------------------------------------------------ state
     @property

@@ -4,11 +4,14 @@ A profile is data, not code (cantools builds every codec from the database; so d
 
     can_dbc/<name>.toml   description, the DBC file, [devices], [roles], [[schedule]],
                           and [e2e] (the CRC and alive-counter signals) when the profile
-                          protects its frames
+                          protects its frames; ``extends = "NAME"`` takes another
+                          profile's file and changes only what it says
     can_dbc/<dbc>         every frame layout (the bus contract)
 
-Profiles shipped: ``cia`` (off-the-shelf CiA 301/406/408 devices, the default) and
-``hdfra-e2e`` (this project's CRC-8 + alive-counter contract). ``load_profile(name)``
+Profiles shipped: ``cia`` (off-the-shelf CiA 301/406/408 devices, the default: each
+valve's RPDO1 on its pre-defined COB-ID, 500 Hz), ``cia-shared`` (the same devices, the
+three RPDO1s in one frame at 1 kHz through CiA 301 dummy mapping) and ``hdfra-e2e``
+(this project's CRC-8 + alive-counter contract). ``load_profile(name)``
 returns a validated ``BusProfile``; ``BusProfile.configured(node_ids, sync_counter_overflow)``
 the profile as a configuration sets it up: node ids moved (every COB-ID of the pre-defined
 connection set follows: DBC message attributes ``CobIdBase`` + node id of ``CobIdNode``)
@@ -193,9 +196,10 @@ class BusProfile:
                                  int(row.get("phase", 0)), row.get("note", "")))
         return tuple(out)
 
-    def pdo(self, message: str) -> PdoSpec | None:
+    def pdo(self, message: str, node: str | None = None) -> PdoSpec | None:
+        """The mapping of ``message`` (on ``node``, for an RPDO several devices share)."""
         for p in self.pdos:
-            if p.message == message:
+            if p.message == message and (node is None or p.node == node):
                 return p
         return None
 
@@ -313,13 +317,7 @@ def _load(path: str) -> BusProfile:
     from .dbc import load_dbc
 
     src = path
-    try:
-        with open(path, "rb") as fh:
-            tree = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(src, "(file)", "file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(src, "(syntax)", f"malformed TOML: {exc}") from None
+    tree = _read_tree(path)
     known = {"description", "dbc", "devices", "roles", "schedule", "e2e", "pdo", "device_type", "checks"}
     for k in tree:
         if k not in known:
@@ -391,6 +389,50 @@ def _load(path: str) -> BusProfile:
     return prof
 
 
+def _read_tree(path: str, _seen: tuple = ()) -> dict:
+    """A profile file's tree, with ``extends = "NAME"`` resolved: the named profile's tree
+    (same folder) with this file's tables merged over it key by key (a [pdo] entry set to
+    false removes the parent's), its [[schedule]] entries replacing the parent's of the same
+    message (``remove = true`` drops one), and any other key replacing the parent's."""
+    try:
+        with open(path, "rb") as fh:
+            tree = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(path, "(file)", "file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, "(syntax)", f"malformed TOML: {exc}") from None
+    parent_name = tree.pop("extends", None)
+    if parent_name is None:
+        return tree
+    parent_path = str(Path(path).with_name(f"{parent_name}.toml"))
+    if not Path(parent_path).is_file() or parent_path in _seen:
+        raise ConfigError(path, "extends", f"no profile {parent_name!r} to extend (or a cycle)")
+    base = _read_tree(parent_path, _seen + (path,))
+    for key, value in tree.items():
+        if key == "schedule":
+            rows = {r["message"]: dict(r) for r in base.get("schedule", ())}
+            order = [r["message"] for r in base.get("schedule", ())]
+            for r in value:
+                if r.get("remove"):
+                    rows.pop(r["message"], None)
+                    continue
+                if r["message"] not in rows:
+                    order.append(r["message"])
+                rows[r["message"]] = dict(r)
+            base["schedule"] = [rows[m] for m in order if m in rows]
+        elif isinstance(value, dict) and isinstance(base.get(key), dict):
+            merged = dict(base[key])
+            for k, v in value.items():
+                if v is False:
+                    merged.pop(k, None)
+                else:
+                    merged[k] = v
+            base[key] = merged
+        else:
+            base[key] = value
+    return base
+
+
 def _validate_roles(prof: BusProfile) -> None:
     db = prof.db
     msgs = {m.name: m for m in db.messages}
@@ -450,17 +492,35 @@ def _load_pdos(table, db, devices, src) -> tuple:
                 owners = [s for s in m.senders if s in devices]
             else:
                 owners = sorted({r for s in sigs for r in s.receivers if r in devices})
-            if len(owners) != 1:
-                raise ConfigError(src, key, f"{name}: expected exactly one device {'sender' if kind == 'tpdo' else 'receiver'}")
-            objs = []
-            pos = 0
-            for sig, obj in zip(sigs, spec["objects"]):
-                if sig.start != pos or sig.byte_order != "little_endian":
-                    raise ConfigError(src, key, f"{name}.{sig.name}: PDO signals must be packed little-endian from bit 0 in order")
-                pos += sig.length
-                objs.append((*_parse_object(obj, src, key), sig.length))
-            out.append(PdoSpec(name, owners[0], kind, int(num), tuple(objs)))
+            if kind == "tpdo" and len(owners) != 1:
+                raise ConfigError(src, key, f"{name}: expected exactly one device sender")
+            if not owners:
+                raise ConfigError(src, key, f"{name}: no device receives it")
+            for sig in sigs:
+                if sig.byte_order != "little_endian":
+                    raise ConfigError(src, key, f"{name}.{sig.name}: PDO signals must be little-endian")
+            if [sg.start for sg in sigs] != [sum(x.length for x in sigs[:i]) for i in range(len(sigs))]:
+                raise ConfigError(src, key, f"{name}: PDO signals must be packed from bit 0 in order")
+            # "0xINDEX.SUB@Node": only that receiver maps the signal; the others map a CiA 301
+            # dummy of its length (an RPDO several devices share)
+            for owner in owners:
+                objs = []
+                for sig, obj in zip(sigs, spec["objects"]):
+                    text, _, only = str(obj).partition("@")
+                    if only and only not in owners:
+                        raise ConfigError(src, key, f"{obj!r}: {only} does not receive {name}")
+                    if only and only != owner:
+                        if sig.length not in _DUMMY_OF_BITS:
+                            raise ConfigError(src, key, f"{name}.{sig.name}: no CiA 301 dummy of {sig.length} bits")
+                        objs.append((_DUMMY_OF_BITS[sig.length], 0, sig.length))
+                    else:
+                        objs.append((*_parse_object(text, src, key), sig.length))
+                out.append(PdoSpec(name, owner, kind, int(num), tuple(objs)))
     return tuple(out)
+
+
+#: CiA 301 dummy entry (the unsigned data type) of each field length
+_DUMMY_OF_BITS = {8: 0x0005, 16: 0x0006, 32: 0x0007}
 
 
 # ---------------------------------------------------------------------------- helpers

@@ -47,6 +47,8 @@ NMT_STATE_NAMES = {0: "BOOT-UP", 4: "STOPPED", 5: "OPERATIONAL", 127: "PRE-OPERA
 #: how long a Notifier thread blocks in recv: bounds the time to hand the bus back
 NOTIFIER_POLL_S = 0.02
 STATUS_EVERY_S = 1.0
+#: SDO requests per transfer before "no SDO answer" (the first and two repeats)
+SDO_ATTEMPTS = 3
 
 Progress = Callable[[str], None]
 
@@ -168,7 +170,9 @@ class SdoLink:
         if node_id not in self.network.nodes:
             node = canopen.RemoteNode(node_id, None)
             node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout_s
-            node.sdo.MAX_RETRIES = 1
+            # a lost frame is sent again (CiA 301 masters retry; a busy or lossy bus must
+            # not fail commissioning): a node that never answers costs SDO_ATTEMPTS timeouts
+            node.sdo.MAX_RETRIES = SDO_ATTEMPTS
             self.network.add_node(node)
         return self.network[node_id]
 
@@ -501,8 +505,8 @@ def _transfer(link: SdoLink, step: Step) -> bytes:
                                  sub=step.sub, abort_code=code) from None
     except SdoCommunicationError as exc:
         if "No SDO response" in str(exc):
-            problem = (f"no SDO answer {verb} {obj} within {link.sdo_timeout_s:g} s (bus.sdo_timeout_s; node gone? node id or "
-                       "bit rate wrong?)")
+            problem = (f"no SDO answer {verb} {obj} within {SDO_ATTEMPTS} x {link.sdo_timeout_s:g} s "
+                       "(bus.sdo_timeout_s; node gone? node id or bit rate wrong?)")
             kind = "timeout"
         else:
             problem, kind = f"SDO failed {verb} {obj}: {exc}", "sdo"

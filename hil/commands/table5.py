@@ -66,11 +66,29 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(runs), file=stream)
     print(format_bars(bars), file=stream)
     print(f"plots: {', '.join(plots)}", file=stream)
+    note = _command_rate_note(ctrl)
+    if note:
+        print(note, file=stream)
     if on_bus:
         print(f"captures (candump .log, decode with `cantools decode {dbc}`): "
               f"{os.path.join(out_dir, 'capture_*.log')}", file=stream)
         print(f"timing reports: {', '.join(reports)}", file=stream)
     return 0
+
+
+def _command_rate_note(ctrl) -> str | None:
+    """A profile that sends the valve commands less often than every substep holds the
+    baselines back (docs/can.md): say so beside the comparison."""
+    prof = ctrl.bus.profile()
+    sched = prof.schedule(ctrl.major_period_s, ctrl.substeps)
+    msg = prof.require("valve.setpoint", joint=1).message
+    every = sched.period_substeps(sched.entry(msg))
+    if every <= 1:
+        return None
+    rate = 1.0 / (every * sched.substep_s)
+    return (f"note: bus profile {prof.name} sends the valve commands at {rate:g} Hz, every {every} substeps "
+            f"(bus load); CC does not notice, the ADRC baseline's torque loops do (docs/can.md): "
+            f"compare controllers with --bus-profile cia-shared (1 kHz)")
 
 
 def _timing_reports(runs: list[dict], out_dir: str) -> list[str]:

@@ -30,5 +30,5 @@ def test_substep_encodes_the_profiles_setpoint_frames():
 
 def test_section_keeps_the_e2e_keys_on_top_and_every_profile_beside(monkeypatch):
     r = run_codec_section(quick=True)
-    assert set(r["by_profile"]) == {"cia", "hdfra-e2e"}
+    assert set(r["by_profile"]) == {"cia", "cia-shared", "hdfra-e2e"}
     assert r["profile"] == "hdfra-e2e" and r["cantools_ratio"] == r["by_profile"]["hdfra-e2e"]["cantools_ratio"]

@@ -238,3 +238,38 @@ def test_decode_into_equals_cantools_on_every_input(counts, pa, pb, sw, spool):
     raw = counts - 2 ** 32 if counts >= 2 ** 31 else counts
     assert d["joint_pos_rad"][2] == pytest.approx(raw * 2 * math.pi / 2 ** 20, abs=1e-12)
     assert d["valve_status"][0] == sw and d["spool_pos_frac"][0] == spool / 16384
+
+
+# ------------------------------------------------------------------ cia-shared
+def test_cia_shared_extends_cia_with_one_command_frame():
+    shared = load_profile("cia-shared").configured(sync_counter_overflow=240)
+    assert shared.dbc_path == PLAIN.dbc_path and shared.devices == PLAIN.devices
+    assert shared.role("valve.setpoint", joint=2).message == "ValveCommands"
+    assert shared.role("valve.control_word", joint=3).message == "ValveCommands"
+    assert shared.role("encoder.position", joint=1) == CIA.role("encoder.position", joint=1)
+    maps = {p.node: p.mapping_entries() for p in shared.pdos if p.message == "ValveCommands"}
+    assert maps == {"ValveJ1": (0x60400010, 0x63000110, 0x00060010, 0x00060010),
+                    "ValveJ2": (0x60400010, 0x00060010, 0x63000110, 0x00060010),
+                    "ValveJ3": (0x60400010, 0x00060010, 0x00060010, 0x63000110)}
+    assert shared.pdo("ValveCommandJ1") is None
+    rep = shared.schedule().report()
+    assert rep["load_1mbit"] == pytest.approx(0.4399, abs=1e-4) and rep["load_1mbit"] <= 0.5
+    rate = {e.message: shared.schedule().rate_hz(e) for e in shared.schedule().entries}
+    assert rate["ValveCommands"] == 1000.0 and "ValveCommandJ1" not in rate
+
+
+def test_cia_shared_frame_equals_cantools():
+    shared = BUS.profile("cia-shared")
+    c = ControllerCodec(shared, bus=BUS)
+    assert c.n_tx == 1 and c.tx_frame(0) == ("ValveCommands", 0x201, 8, True)
+    cmd = CommandBuffer((0.0125, -0.025, 0.001), (7, 7, 7))
+    ref = shared.db.encode_message("ValveCommands", {"ControlWord": 7, "SetpointJ1": 0.5, "SetpointJ2": -1.0,
+                                                     "SetpointJ3": 0.04})
+    assert c.encode_frame_py(0, cmd) == (RX_OK, ref)
+
+
+def test_extends_errors_name_the_key(tmp_path):
+    bad = tmp_path / "x.toml"
+    bad.write_text('extends = "nope"\n')
+    with pytest.raises(ConfigError, match="no profile 'nope'"):
+        load_profile(str(bad))

@@ -100,7 +100,7 @@ def test_bus_load_cli_prints_and_writes_json(tmp_path):
     assert rep["profile"] == "hdfra-e2e"
     assert rep["load_1mbit"] <= 0.5 and rep["load_at_bitrate"] == pytest.approx(4 * rep["load_1mbit"])
     # every profile side by side, the default (cia) included
-    assert set(rep["profiles"]) == {"cia", "hdfra-e2e"}
+    assert set(rep["profiles"]) == {"cia", "cia-shared", "hdfra-e2e"}
     assert rep["profiles"]["hdfra-e2e"]["load_1mbit"] == rep["load_1mbit"]
     assert rep["profiles"]["cia"]["load_1mbit"] == pytest.approx(0.4474) and rep["profiles"]["cia"]["within_budget_1mbit"]
 

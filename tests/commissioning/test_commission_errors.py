@@ -23,7 +23,7 @@ CASES = [
      "error: PressureJ3 (0x32) never appeared within 0.3 s (bus.boot_timeout_s): no boot-up, heartbeat or "
      "SDO answer (powered? node id, bit rate, termination?)"),
     ("node-gone-quiet", {"mute_sdo": ("StrainL3",)}, {"sdo_timeout_s": 0.1},
-     "error: StrainL3 (0x40): no SDO answer reading 0x1000 sub 0 within 0.1 s (bus.sdo_timeout_s; node gone? "
+     "error: StrainL3 (0x40): no SDO answer reading 0x1000 sub 0 within 3 x 0.1 s (bus.sdo_timeout_s; node gone? "
      "node id or bit rate wrong?)"),
     ("another-vendor", {"values": {"ValveJ3": {(0x1018, 1): 0x000001A2}}}, {},
      "error: ValveJ3 (0x12): another vendor: vendor id 0x000001A2, expected 0x48444652 "

@@ -1,11 +1,15 @@
 """Fault injection over the virtual bus: every fault class is detected within 3 major
 cycles (30 ms) of its onset, the valves are commanded safe in the same substep, the run
-ends without an uncaught exception, and the logs are complete (docs/safety.md)."""
+ends without an uncaught exception, and the logs are complete (docs/safety.md). Every
+class on hdfra-e2e (the E2E faults exist only there); on cia, the classes whose detection
+takes another way there (no counters: SYNC timing and heartbeats; status as EMCY; the
+external E-stop is an NMT STOP; the safe state through control words and NMT)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from hdfra_rt.config.controller import load_controller_config
 from hil.harness import run_case
 
 ONSET = 1.5
@@ -34,9 +38,27 @@ FAULTS = [
 ]
 
 
-@pytest.mark.parametrize("spec", FAULTS)
-def test_fault_is_detected_and_made_safe(spec):
-    res = run_case("cc", "paper-nominal", transport="virtual", duration_s=DURATION, faults=[spec])
+CIA_FAULTS = [
+    "drop:EncoderJ2@1.5s+0.5s",
+    "delay:5ms@1.5s",
+    "pressure-timeout:J1@1.5s",
+    "sensor-nan:encoder-J1@1.5s",
+    "node-silence:ValveJ1@1.5s",
+    "amp-fault:J3@1.5s",
+    "estop@1.5s",
+    "kill-plant@1.5s",
+]
+CASES = [("hdfra-e2e", f) for f in FAULTS] + [("cia", f) for f in CIA_FAULTS]
+
+
+def cfg(profile):
+    return load_controller_config(overrides={"bus.profile": profile})
+
+
+@pytest.mark.parametrize("profile, spec", CASES, ids=[f"{p}-{f}" for p, f in CASES])
+def test_fault_is_detected_and_made_safe(profile, spec):
+    res = run_case("cc", "paper-nominal", transport="virtual", duration_s=DURATION, faults=[spec],
+                   ctrl_cfg=cfg(profile))
     s = res.summary
     assert s["safety"]["tripped"], f"{spec}: no trip; events {s['safety']['events'][:5]}"
     (f,) = s["faults"]
@@ -50,19 +72,21 @@ def test_fault_is_detected_and_made_safe(spec):
     assert k_safe > 0
 
 
-def test_no_fault_no_trip():
-    res = run_case("cc", "paper-nominal", transport="virtual", duration_s=DURATION)
+@pytest.mark.parametrize("profile", ["cia", "hdfra-e2e"])
+def test_no_fault_no_trip(profile):
+    res = run_case("cc", "paper-nominal", transport="virtual", duration_s=DURATION, ctrl_cfg=cfg(profile))
     assert not res.summary["safety"]["tripped"], res.summary["safety"]["events"][:5]
     assert res.summary["faults"] == []
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_five_percent_random_drops_keep_tracking_without_a_trip(seed):
+@pytest.mark.parametrize("profile, seed", [("cia", 0), ("cia", 1), ("hdfra-e2e", 2)])
+def test_five_percent_random_drops_keep_tracking_without_a_trip(profile, seed):
     """5 % of every device frame lost (encoders, pressures, strains, status, heartbeats),
     three different loss patterns: no trip, and RMSE_ss within twice the lossless run's."""
-    nominal = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0, seed=seed)
+    nominal = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0, seed=seed,
+                       ctrl_cfg=cfg(profile))
     lossy = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0, faults=["drop:0.05"],
-                     seed=seed)
+                     seed=seed, ctrl_cfg=cfg(profile))
     assert not lossy.summary["safety"]["tripped"], lossy.summary["safety"]["first"]
     a, b = lossy.summary["metrics"]["rmse_ss_rad"], nominal.summary["metrics"]["rmse_ss_rad"]
     assert all(x <= 2.0 * y for x, y in zip(a, b)), (a, b)
@@ -72,7 +96,7 @@ def test_killed_controller_leaves_the_valves_to_their_watchdogs():
     """The controller dies (sends nothing more, no safe state): in real time the
     amplifiers' setpoint watchdogs (20 ms) must put the valves to their fail-safe state."""
     res = run_case("pid", "paper-nominal", transport="virtual", mode="realtime", duration_s=1.6,
-                   faults=["kill-controller@1.2s"])
+                   faults=["kill-controller@1.2s"], ctrl_cfg=cfg("cia"))
     f = res.summary["faults"][0]
     assert f["kind"] == "kill-controller" and f["onset_s"] is not None
     assert all(st.startswith("FAULT") for st in f["valve_states_at_end"]), f

@@ -1,9 +1,11 @@
 """HIL over CAN (virtual bus): the deployed controller node against the plant simulator.
 
-Specifications: the same case over `direct` and over `virtual` lockstep gives metrics
-within 10 % (both run the same device models: docs/hil.md); every frame of the capture
-decodes with cantools against the DBC and carries valid E2E protection; the timing log
-holds one record per substep; the result object keeps the run contract.
+Specifications, in both bus profiles: the same case over `direct` and over `virtual`
+lockstep gives metrics within 10 % (both run the same device models: docs/hil.md); the
+devices are commissioned over SDO first; every frame of the capture decodes with
+cantools against the profile's DBC and the controller's codec accepts every one (E2E
+included in hdfra-e2e); the timing log holds one record per substep; the result object
+keeps the run contract.
 """
 from __future__ import annotations
 
@@ -15,32 +17,33 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from can_dbc import DBC_PATH
 from hdfra_rt.can.codec import Codec
+from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.rt.timing_log import read_timing_log
 from hil.harness import run_case
 
 ROOT = Path(__file__).resolve().parents[2]
-DURATION = 2.5
+DURATION = 4.0          # the settled window (t >= 1 s) must outlast the start transient of the bus path
 CONTRACT = {"controller", "scenario", "transport", "mode", "duration_s", "major_period_s", "substeps", "metrics",
             "observer"}
 METRIC_KEYS = {"rmse_rad", "mae_rad", "iater", "iaocd", "rmse_ss_rad", "mae_ss_rad", "max_abs_error_ss_rad",
                "iater_ss", "iaocd_ss"}
 
 
-@pytest.fixture(scope="module")
-def virtual_run(tmp_path_factory):
+@pytest.fixture(scope="module", params=["cia", "hdfra-e2e"])
+def virtual_run(request, tmp_path_factory):
     out = tmp_path_factory.mktemp("hil")
     capture = out / "capture.log"
     timing = out / "timing.htl"
+    cfg = load_controller_config(overrides={"bus.profile": request.param})
     res = run_case("cc", "paper-nominal", transport="virtual", duration_s=DURATION, capture=str(capture),
-                   timing_log=str(timing))
-    return res, capture, timing
+                   timing_log=str(timing), ctrl_cfg=cfg)
+    return res, capture, timing, cfg
 
 
 def test_virtual_lockstep_tracks_like_direct(virtual_run):
-    res, _, _ = virtual_run
-    direct = run_case("cc", "paper-nominal", transport="direct", duration_s=DURATION)
+    res, _, _, cfg = virtual_run
+    direct = run_case("cc", "paper-nominal", transport="direct", duration_s=DURATION, ctrl_cfg=cfg)
     bus = res.summary["metrics"]["rmse_ss_rad"]
     ref = direct.summary["metrics"]["rmse_ss_rad"]
     for j, (a, b) in enumerate(zip(bus, ref)):
@@ -49,10 +52,11 @@ def test_virtual_lockstep_tracks_like_direct(virtual_run):
 
 
 def test_result_contract_over_the_bus(virtual_run):
-    res, _, _ = virtual_run
+    res, _, _, cfg = virtual_run
     s = res.summary
     assert CONTRACT <= set(s) and METRIC_KEYS <= set(s["metrics"])
     assert s["transport"] == "virtual" and s["mode"] == "lockstep"
+    assert s["bus_profile"] == cfg.bus.profile_name
     for key in METRIC_KEYS:
         assert len(s["metrics"][key]) == 3 and all(np.isfinite(s["metrics"][key]))
     bus = s["bus"]
@@ -62,18 +66,24 @@ def test_result_contract_over_the_bus(virtual_run):
     assert "disturbance_error_ratio" in s["observer"]
 
 
-def test_capture_decodes_with_cantools_and_e2e_is_valid(virtual_run):
-    _, capture, _ = virtual_run
+def test_capture_decodes_with_cantools_and_every_frame_is_accepted(virtual_run, tmp_path):
+    _, capture, _, cfg = virtual_run
     text = capture.read_text()
     lines = [ln for ln in text.splitlines() if ln.strip()]
     assert len(lines) > 1000
-    out = subprocess.run([sys.executable, "-m", "cantools", "decode", str(DBC_PATH)], input=text,
+    prof = cfg.bus.profile()
+    dbc = prof.write_dbc(tmp_path / "bus.dbc")
+    out = subprocess.run([sys.executable, "-m", "cantools", "decode", str(dbc)], input=text,
                          capture_output=True, text=True, check=True).stdout
-    assert "Unknown frame id" not in out
+    assert "Unknown frame id" not in out and "decode failed" not in out.lower()
     decoded = [ln for ln in out.splitlines() if ln.startswith("(") and "::" in ln]
     assert len(decoded) == len(lines)
-    # every device frame passes the controller's E2E checks in capture order
-    codec = Codec(node="Controller")
+    # the commissioning (SDO) came first, then process data
+    ids = [int(ln.split()[2].split("#")[0], 16) for ln in lines]
+    first_sync = ids.index(prof.db.get_message_by_name("Sync").frame_id)
+    assert any(0x600 <= i < 0x680 for i in ids[:first_sync]) and any(0x580 <= i < 0x600 for i in ids[:first_sync])
+    # every device frame passes the controller's checks (E2E in hdfra-e2e) in capture order
+    codec = Codec(prof, node="Controller")
     rejected = 0
     for ln in lines:
         frame = ln.split()[2]
@@ -87,7 +97,7 @@ def test_capture_decodes_with_cantools_and_e2e_is_valid(virtual_run):
 
 
 def test_timing_log_has_one_record_per_substep(virtual_run):
-    res, _, timing = virtual_run
+    res, _, timing, _ = virtual_run
     header, rec = read_timing_log(str(timing))
     n = int(round(DURATION / res.summary["major_period_s"] * res.summary["substeps"]))
     assert len(rec) == n

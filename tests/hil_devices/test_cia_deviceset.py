@@ -196,3 +196,23 @@ def test_event_driven_tpdos_between_syncs_in_realtime(setup):
     sent = [k for k in range(1, 16) if any(fid == 0x1B2 for fid, _ in ds.poll(k * DT, truth))]
     assert sent == [5, 10, 15]
     assert ds.measured.p_a_pa[2] == pytest.approx(truth.pa[2], abs=8e3)
+
+
+def test_shared_valve_command_frame_reaches_each_valve_through_dummy_mapping(plant_params):
+    """cia-shared: one 8-byte RPDO (control word + three setpoints) every substep; each
+    valve maps its own setpoint and CiA 301 dummy entries for the other two."""
+    from hil.devices import DeviceSet
+    from hil.plant.model import Plant
+
+    plant = Plant(plant_params)
+    plant.reset((0.0, 0.3, 0.2))
+    ds = DeviceSet(plant_params, profile="cia-shared", seed=0)
+    ds.boot(0.0, start_operational=True, initial_current_a=plant.rest.hold_current_a)
+    for v in ds.valves:
+        assert v.rpdo.cob_id == 0x201
+        assert [e[0] for e in v.rpdo.entries].count(0x0006) == 2        # two UNSIGNED16 dummies
+    want = (0.01, -0.0125, 0.02)
+    ds.set_setpoints(want, 0.001, k=1)
+    ds.sync(2, __import__("hil.devices", fromlist=["PlantTruth"]).PlantTruth().read(plant.sim), 0.002)
+    assert np.allclose(ds.setpoints, want, atol=0.025 / 16384)
+    assert ds.valve_states == ("DEVICE_MODE_ACTIVE",) * 3
