@@ -18,6 +18,7 @@ from typing import Callable
 import numpy as np
 
 from hdfra_rt.config.controller import ControllerConfig, load_controller_config
+from hdfra_rt.errors import UserError
 from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
 from hdfra_rt.io_types_py import (FRESH_ENC_J1, FRESH_ENCODERS, FRESH_PRES_J1, FRESH_PRESSURES,
                                   FRESH_STRAIN_L3, FRESH_STRAINS, FRESH_VALVE_J1)
@@ -126,6 +127,7 @@ class RunResult:
     x3_true: np.ndarray
     modal: np.ndarray
     d_acc: np.ndarray
+    status: np.ndarray | None = None      # controller status bits per substep (direct transport)
 
 
 FRAME_BITS = {
@@ -155,44 +157,154 @@ def fresh_mask_of(fresh_frames) -> int:
 
 def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantParams | None = None,
                ctrl_cfg: ControllerConfig | None = None, trajectory=None, duration_s: float | None = None,
-               progress: Callable[[float], None] | None = None, device_configs=None) -> RunResult:
+               progress: Callable[[float], None] | None = None, device_configs=None, faults=None,
+               engine: str = "auto") -> RunResult:
     """The controller around the plant in-process, through the same device models and bus
-    schedule as the HIL rig (hil.devices.DeviceSet), without frames."""
-    from .devices import DeviceSet, PlantTruth
+    schedule as the HIL rig (hil.devices.DeviceSet), without frames.
 
+    ``engine``: "compiled" runs the substeps in hil.transports.direct_loop (the device
+    models' per-substep work in C), "python" steps the DeviceSet objects, "auto" takes the
+    compiled loop unless it cannot run the case (another plant class, a device-level
+    fault): then the Python path, and the summary's ``engine.fallback_reason`` says why.
+    ``faults``: ``drop`` (loss of device TPDOs, hil.transports.loss) and the device-level
+    kinds of hil.faults (Python path only); the others need a bus transport."""
+    from .devices import DeviceSet
+
+    if engine not in ENGINES:
+        raise UserError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
     plant_params = plant_params or load_plant_params()
     ctrl_cfg = ctrl_cfg or load_controller_config()
     duration = float(duration_s if duration_s is not None else scenario.duration_s)
     h = ctrl_cfg.substep_s
     n = int(round(duration / h))
+    fault_list = direct_faults(faults)
     plant = Plant(plant_params)
     rest = plant.reset(scenario.gamma0)
     devices = DeviceSet(plant_params, configs=device_configs, seed=scenario.seed,
                         major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps)
     devices.boot(0.0, start_operational=True, initial_current_a=rest.hold_current_a)
-    truth = PlantTruth()
 
     table = reference_table(trajectory or scenario.trajectory, duration + 2 * h, h)
     ctrl = make_controller(controller_name, ctrl_cfg)
     ctrl.set_reference(table, h)
 
+    drops = [f for f in fault_list if f.kind == "drop"]
+    loss = None
+    if drops:
+        from .transports.loss import TpdoLoss, tpdo_count
+
+        loss = TpdoLoss(drops, scenario.seed, tpdo_count(devices, n), devices.db)
+    if engine == "python":
+        reason = "the Python path was requested"
+    else:
+        from .transports.direct_loop import unsupported_reason
+
+        reason = unsupported_reason(devices, plant.sim, ctrl, fault_list)
+        if reason is not None and engine == "compiled":
+            raise UserError(f"the compiled direct loop cannot run this case: {reason}")
+    out = _Outputs(n)
+    wall0 = time.perf_counter()
+    if reason is None:
+        injector = None
+        status_any = _steps_compiled(devices, plant, ctrl, scenario, h, n, loss, out, progress)
+    else:
+        injector = _device_injector(fault_list, scenario.seed, h, ctrl_cfg.substeps)
+        status_any = _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, progress)
+    wall = time.perf_counter() - wall0
     t = np.arange(1, n + 1) * h
-    gamma = np.empty((n, 3))
-    current = np.zeros((n, 3))
-    diag = np.zeros((n, DIAG_SIZE))
-    x3_true = np.zeros((n, 3))
-    modal = np.empty((n, 2))
-    d_acc_log = np.empty((n, 3))
+    gamma_d = table[1:n + 1, :, 0]
+    res = _result(controller_name, scenario, ctrl_cfg, duration, "direct", "lockstep", t, out.gamma, gamma_d,
+                  out.current, out.diag, out.x3_true, out.modal, out.d_acc, wall, status_any)
+    res.status = out.status
+    res.summary["engine"] = {"name": "compiled" if reason is None else "python",
+                             "fallback_reason": None if engine == "python" else reason}
+    if fault_list:
+        res.summary["faults"] = (loss.records() if loss is not None else []) + \
+            (injector.records() if injector is not None else [])
+    return res
+
+
+ENGINES = ("auto", "compiled", "python")
+
+
+def direct_faults(faults) -> list:
+    """The faults the direct transport can inject (``drop`` and the device-level kinds),
+    parsed; any other kind is a user error naming it."""
+    from .faults import DEVICE_KINDS, parse_fault
+
+    out = [parse_fault(f) if isinstance(f, str) else f for f in faults or ()]
+    for f in out:
+        if f.kind != "drop" and f.kind not in DEVICE_KINDS:
+            raise UserError(f"--fault {f.spec!r}: {f.kind} needs a bus transport (--transport virtual); "
+                            f"direct supports drop and {', '.join(DEVICE_KINDS)}")
+    return out
+
+
+def _device_injector(faults, seed, h, substeps):
+    from .faults import DEVICE_KINDS, FaultInjector
+
+    device = [f for f in faults if f.kind in DEVICE_KINDS]
+    return FaultInjector(device, seed, substep_s=h, major_substeps=substeps) if device else None
+
+
+class _Outputs:
+    """The per-substep records of a direct run (preallocated)."""
+
+    def __init__(self, n: int):
+        self.gamma = np.zeros((n, 3))
+        self.current = np.zeros((n, 3))
+        self.diag = np.zeros((n, DIAG_SIZE))
+        self.x3_true = np.zeros((n, 3))
+        self.modal = np.zeros((n, 2))
+        self.d_acc = np.zeros((n, 3))
+        self.status = np.zeros(n, dtype=np.intc)
+
+
+#: the Measured fields each device TPDO refreshes (what the controller holds of it)
+_TPDO_FIELDS = {
+    **{f"EncoderJ{j + 1}": (j, ("joint_pos_rad", "encoder_status")) for j in range(3)},
+    **{f"PressureJ{j + 1}": (j, ("p_a_pa", "p_b_pa", "pressure_status")) for j in range(3)},
+    **{f"ValveStatusJ{j + 1}": (j, ("valve_status", "valve_current_a", "spool_pos_frac")) for j in range(3)},
+}
+
+
+def _hold(view, measured, frames) -> None:
+    """Copy into the controller's view the values the received ``frames`` carry."""
+    for name in frames:
+        if name == "StrainL3":
+            view.strain[:] = measured.strain
+            view.strain_status = measured.strain_status
+            continue
+        j, fields = _TPDO_FIELDS[name]
+        for f in fields:
+            getattr(view, f)[j] = getattr(measured, f)[j]
+
+
+def _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, progress) -> int:
+    """The reference path: the DeviceSet's Python device models, one call per substep."""
+    from .devices import Measured, PlantTruth
+    from .transports.loss import SLOT_OF
+
+    truth = PlantTruth()
+    view = Measured() if loss is not None else None
     cur = np.zeros(3)
     sl = diag_slices()
     sim = plant.sim
-    wall0 = time.perf_counter()
     status_any = 0
     k_active = -1
     for k in range(n):
+        if injector is not None:
+            injector.before_sync(k, k * h, devices)
         res = devices.sync(k, truth.read(sim), k * h, emit_frames=False)
+        if injector is not None:
+            injector.on_sync(k, k * h, [], devices)
+        frames = res.fresh
         m = res.measured
-        fresh = fresh_mask_of(res.fresh)
+        if view is not None:
+            frames = tuple(name for name in frames if loss.keep(SLOT_OF[name], k * h))
+            _hold(view, m, frames)
+            m = view
+        fresh = fresh_mask_of(frames)
         if k_active < 0 and np.all(np.isfinite(m.joint_pos_rad)) and np.all(np.isfinite(m.p_a_pa)) \
                 and np.all(np.isfinite(m.strain)):
             # every quantity has been sampled once: activate (bumpless) on this substep
@@ -200,8 +312,10 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
                            "strain": m.strain, "fresh_mask": fresh}, k)
             k_active = k
         if k_active >= 0:
-            status_any |= ctrl.step_arrays(m.joint_pos_rad, m.p_a_pa, m.p_b_pa, m.strain, fresh, cur)
-            ctrl.diag_into(diag[k])
+            st = ctrl.step_arrays(m.joint_pos_rad, m.p_a_pa, m.p_b_pa, m.strain, fresh, cur)
+            status_any |= st
+            out.status[k] = st
+            ctrl.diag_into(out.diag[k])
         else:
             cur[:] = devices.setpoints          # not active yet: hold what the valves hold
         i_eff = devices.advance(h)
@@ -209,19 +323,42 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
         sim.set_disturbance(d_acc, d_rate)
         # true SRS lumped disturbance: actual joint acceleration minus the commanded one
         acc_true = sim.derivative(sim.get_state(), i_eff)[5:8]
-        x3_true[k] = acc_true - diag[k, sl["nu"]]
+        out.x3_true[k] = acc_true - out.diag[k, sl["nu"]]
         sim.step(i_eff, h)
         devices.set_setpoints(cur, k * h)
-        gamma[k] = sim.q[:3]
-        modal[k] = sim.q[3:5]
-        current[k] = cur
-        d_acc_log[k] = d_acc
+        out.gamma[k] = sim.q[:3]
+        out.modal[k] = sim.q[3:5]
+        out.current[k] = cur
+        out.d_acc[k] = d_acc
         if progress and k % 500 == 0:
             progress(k / n)
-    wall = time.perf_counter() - wall0
-    gamma_d = table[1:n + 1, :, 0]
-    return _result(controller_name, scenario, ctrl_cfg, duration, "direct", "lockstep", t, gamma, gamma_d,
-                   current, diag, x3_true, modal, d_acc_log, wall, status_any)
+    return status_any
+
+
+def _steps_compiled(devices, plant, ctrl, scenario, h, n, loss, out, progress) -> int:
+    """The same substeps in hil.transports.direct_loop, in chunks (progress between them);
+    the controller is activated from Python when the loop asks for it."""
+    from .transports.direct_loop import DirectLoop
+
+    if hasattr(scenario, "disturbance_table"):
+        dist = scenario.disturbance_table(n, h)
+    else:
+        dist = np.array([np.concatenate(scenario.disturbance(k * h, k)) for k in range(n)]).reshape(n, 6)
+    loop = DirectLoop(devices, plant.sim, ctrl, h, n, dist, loss, out.gamma, out.modal, out.current, out.diag,
+                      out.x3_true, out.d_acc, out.status)
+    k_end = 0
+    while k_end < n:
+        k_end = min(n, k_end + 2000)
+        while loop.run(k_end) == "activate":
+            ctrl.activate(loop.measurement(), loop.k)
+            loop.activated()
+        if progress:
+            progress(k_end / n)
+    if loss is not None:
+        used, dropped = loop.loss_counts()
+        loss.used[:] = used
+        loss.dropped[:] = dropped
+    return loop.status_any
 
 
 def _result(controller_name, scenario, ctrl_cfg, duration, transport, mode, t, gamma, gamma_d, current,

@@ -10,14 +10,15 @@ from .scenarios import get_scenario
 def run_case(controller: str, scenario_name: str, *, transport: str = "direct", mode: str = "lockstep",
              plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, seed: int = 0,
              channel: str | None = None, capture: str | None = None, rt_priority: int | None = None,
-             faults=None, progress=None, timing_log: str | None = None):
+             faults=None, progress=None, timing_log: str | None = None, engine: str = "auto"):
     scenario = get_scenario(scenario_name, seed)
     if transport == "direct":
         if mode != "lockstep":
             raise UserError("--transport direct runs in lockstep only (there is no clock to follow)")
         if capture:
             raise UserError("--capture needs a bus transport (virtual or socketcan)")
-        return run_direct(controller, scenario, plant_params, ctrl_cfg, trajectory, duration_s, progress=progress)
+        return run_direct(controller, scenario, plant_params, ctrl_cfg, trajectory, duration_s, progress=progress,
+                          faults=faults, engine=engine)
     try:
         from .bus_harness import run_bus
     except ImportError as exc:  # pragma: no cover - shipped together

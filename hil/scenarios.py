@@ -48,6 +48,25 @@ class Scenario:
         shape = np.array([math.sin(t_s), math.cos(t_s), math.cos(t_s)]) * np.asarray(D_AMPLITUDE)
         return shape * w[0], shape * w[1]
 
+    def disturbance_table(self, n: int, dt_s: float) -> np.ndarray:
+        """(n, 6): ``disturbance(k * dt_s, k)`` for k < n, d_acc in columns 0-2 and
+        d_torque_rate in 3-5, bit for bit the per-step values (the same scalar libm sin/cos
+        and IEEE products), for loops that take the whole schedule up front."""
+        out = np.zeros((n, 6))
+        if not self.disturbed or n == 0:
+            return out
+        t = [k * dt_s for k in range(n)]
+        noise = self._draw(int(self.duration_s / self.sample_period_s) + 2)
+        idx = np.minimum(np.floor(np.asarray(t) / self.sample_period_s + 1e-9).astype(np.int64),
+                         noise.shape[0] - 1)
+        w = noise[idx]                                      # (n, 2, 3)
+        sin_t = [math.sin(x) for x in t]
+        cos_t = [math.cos(x) for x in t]
+        shape = np.column_stack([sin_t, cos_t, cos_t]) * np.asarray(D_AMPLITUDE)
+        out[:, :3] = shape * w[:, 0]
+        out[:, 3:] = shape * w[:, 1]
+        return out
+
 
 def get_scenario(name: str, seed: int = 0) -> Scenario:
     if name == "paper-nominal":

@@ -28,7 +28,8 @@ def add_subparser(subparsers) -> None:
                         "or a CSV of t and three angles (rad)")
     p.add_argument("--json", metavar="PATH", help="write the result object ('-' = stdout)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                   help="inject a fault (bus transports), e.g. drop:0.05 or encoder-timeout:J2@2.0s; repeatable")
+                   help="inject a fault, e.g. drop:0.05 or encoder-timeout:J2@2.0s; repeatable (direct: drop, as loss "
+                        "of device TPDOs, and the device-level kinds; the bus transports: every kind)")
     add_common(p)
     p.set_defaults(func=run)
 

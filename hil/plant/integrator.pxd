@@ -60,3 +60,13 @@ cdef struct ActuatorOut:
 cdef void plant_derivative(const PlantModel* m, const double* y, const double* i_cmd,
                            double* ydot, ActuatorOut* out) noexcept nogil
 cdef void plant_rk4(const PlantModel* m, double* y, const double* i_cmd, double h, int n) noexcept nogil
+
+
+cdef class CompiledPlant:
+    # declared here so that a compiled closed loop (hil/transports/direct_loop.pyx) can
+    # step the same model and state without a Python call per substep
+    cdef PlantModel model
+    cdef double y[19]
+    cdef double i_hold[3]
+    cdef public double t
+    cdef readonly double h

@@ -204,12 +204,6 @@ cdef class CompiledPlant:
     step(currents, dt): advance by dt with the currents held; dt must be a multiple of
     the integrator step. State is exposed as numpy views (q, qd, spool, pa, pb).
     """
-    cdef PlantModel model
-    cdef double y[19]
-    cdef double i_hold[3]
-    cdef public double t
-    cdef readonly double h
-
     def __init__(self, params, bint actuators_on=True):
         cdef int i, j
         arm = np.asarray(params.arm_vector(), dtype=float)
