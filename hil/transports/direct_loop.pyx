@@ -36,7 +36,8 @@ import numpy as np
 
 from hdfra_rt.io_types cimport (Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS,
                                 FRESH_ENC_J1, FRESH_PRES_J1, FRESH_STRAIN_L3, FRESH_VALVE_J1)
-from hdfra_rt.core.controllers cimport Controller, Diagnostics
+from hdfra_rt.core.controllers cimport (Controller, Diagnostics, CTRL_NONFINITE_INPUT, CTRL_NONFINITE_OUTPUT,
+                                        CTRL_SATURATED, CTRL_NO_REFERENCE, CTRL_NOT_ACTIVE)
 from hil.plant.integrator cimport CompiledPlant, PlantModel, plant_rk4, plant_derivative, NY, IY_QD, IY_XV, IY_PA, IY_PB
 
 from .loss import due_slots
@@ -57,6 +58,10 @@ cdef enum:
     LOOP_DONE = 0
     LOOP_ACTIVATE = 1      # every quantity held once: activate the controller at substep k
     LOOP_NONFINITE = 2     # the plant state became non-finite
+
+#: the controller status bits the loop records per substep (RunResult.status), by name
+STATUS_BITS = {"NONFINITE_INPUT": CTRL_NONFINITE_INPUT, "NONFINITE_OUTPUT": CTRL_NONFINITE_OUTPUT,
+               "SATURATED": CTRL_SATURATED, "NO_REFERENCE": CTRL_NO_REFERENCE, "NOT_ACTIVE": CTRL_NOT_ACTIVE}
 
 cdef double EPS_S = 1e-9   # firmware_model.canopen.EPS_S (checked at construction)
 cdef double TWO_PI = 2.0 * M_PI

@@ -1,0 +1,46 @@
+"""`hdfra-hil sweep SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS]`: a Monte Carlo
+campaign (hil.campaigns; docs/campaigns.md).
+
+    hdfra-hil sweep examples/robustness.toml --out out/sweep --workers 2
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser("sweep", help="Monte Carlo sweep of closed-loop cases on a Dask cluster "
+                                            "(Parquet table, summary, plots; resumable)")
+    p.add_argument("spec", metavar="SPEC.toml", help="sweep spec (docs/campaigns.md; example: examples/robustness.toml)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder; an existing folder of the same spec is resumed (finished cases skipped)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of the local Dask cluster (default: one per core; 0: one in-process worker)")
+    g.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask.distributed scheduler, e.g. tcp://HOST:8786")
+    p.add_argument("--json", metavar="PATH", help="also write the summary here ('-' = stdout)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hdfra_rt.cli_common import write_json
+    from hdfra_rt.errors import UserError
+
+    try:
+        from hil.campaigns.report import format_summary
+        from hil.campaigns.spec import load_sweep_spec
+        from hil.campaigns.sweep import run_sweep
+    except ImportError as exc:
+        raise UserError(f"hdfra-hil sweep needs the campaigns extra ({exc}): pip install 'hdfra[campaigns]'") from None
+    if args.workers is not None and args.workers < 0:
+        raise UserError(f"--workers {args.workers}: must be >= 0")
+    spec = load_sweep_spec(args.spec)
+    summary = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler,
+                        progress=not args.no_progress and args.json != "-", plots=not args.no_plots)
+    write_json(args.json, summary)
+    if args.json != "-":
+        print(format_summary(summary))
+        print(f"  table: {args.out}/results.parquet (pandas.read_parquet), summary: {args.out}/summary.json")
+    return 0
