@@ -53,7 +53,7 @@ def plot_sweep(df, spec, summary: dict, out_dir: str) -> list[str]:
             bottom += share
     ax.set_ylabel("cases failed [%] (first criterion)")
     ax.set_ylim(0, 100)
-    ax.set_title(f"failure rate ({len(df)} cases)")
+    ax.set_title(f"failure rate ({len(df) // max(1, len(controllers))} cases per controller)")
     if bottom.any():
         ax.legend()
     paths.append(_save(fig, folder, "failure_rate.png"))

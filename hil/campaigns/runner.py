@@ -101,11 +101,17 @@ def warm_up() -> int:
     from ..plant.model import Plant
     from ..transports import direct_loop  # noqa: F401
 
+    import scipy.signal  # noqa: F401 - the metrics' filters
+
+    from hdfra_rt.reference import reference_table
+
     cfg = load_controller_config()
     for name in ("cc", "adrc", "pid"):
         make_controller(name, cfg)
     DeviceSet()
     Plant().reset()
+    reference_table(("t", "t", "t"), 1.0, 0.001)
+    default_rules()
     return os.getpid()
 
 
