@@ -62,7 +62,7 @@ def run_direct_bench(quick: bool = False, repeats: int = 3) -> dict:
 
     duration = 2.0 if quick else 10.0
     repeats = 1 if quick else repeats
-    loop_walls, case_walls, cpus, plant_walls = [], [], [], []
+    loop_walls, loop_cpus, case_walls, cpus, plant_walls = [], [], [], [], []
     plant = Plant()
     rest = plant.reset()
     run_direct("cc", get_scenario("paper-nominal", 0), duration_s=1.05)     # warm-up: imports, first touch
@@ -72,6 +72,7 @@ def run_direct_bench(quick: bool = False, repeats: int = 3) -> dict:
         case_walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
         loop_walls.append(res.summary["wall_s"])
+        loop_cpus.append(res.summary["cpu_s"])
         currents = np.ascontiguousarray(res.current)
         plant.sim.set_state(rest.y)
         t0 = time.perf_counter()
@@ -85,9 +86,11 @@ def run_direct_bench(quick: bool = False, repeats: int = 3) -> dict:
         "engine": res.summary["engine"]["name"],
         "wall_10s_s": wall,
         "loop_wall_s_all_repeats": loop_walls,
+        "loop_cpu_10s_s": min(loop_cpus) * scale,
         "case_wall_10s_s": min(case_walls) * scale,
         "case_cpu_10s_s": min(cpus) * scale,
         "plant_only_10s_s": min(plant_walls) * scale,
+        "loop_over_plant_only": wall / (min(plant_walls) * scale),
         "realtime_factor": 10.0 / wall,
         "target_wall_s": TARGET_DIRECT_WALL_S,
         "meets_target": wall <= TARGET_DIRECT_WALL_S,
@@ -146,7 +149,8 @@ def format_hil(r: dict) -> str:
         lines.append(
             f"  direct (compiled loop), CC 10 s: loop {d['wall_10s_s']:.3f} s wall (target <= {d['target_wall_s']:g} s: "
             f"{'met' if d['meets_target'] else 'NOT met'}); whole case {d['case_wall_10s_s']:.3f} s, "
-            f"CPU {d['case_cpu_10s_s']:.3f} s; the plant alone {d['plant_only_10s_s']:.3f} s")
+            f"CPU {d['case_cpu_10s_s']:.3f} s; the plant alone {d['plant_only_10s_s']:.3f} s "
+            f"(loop / plant {d['loop_over_plant_only']:.2f}; loop CPU {d['loop_cpu_10s_s']:.3f} s)")
     p = r.get("direct_parity")
     if p:
         lines.append(

@@ -203,19 +203,20 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
         if reason is not None and engine == "compiled":
             raise UserError(f"the compiled direct loop cannot run this case: {reason}")
     out = _Outputs(n)
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     if reason is None:
         injector = None
         status_any = _steps_compiled(devices, plant, ctrl, scenario, h, n, loss, out, progress)
     else:
         injector = _device_injector(fault_list, scenario.seed, h, ctrl_cfg.substeps)
         status_any = _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, progress)
-    wall = time.perf_counter() - wall0
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     t = np.arange(1, n + 1) * h
     gamma_d = table[1:n + 1, :, 0]
     res = _result(controller_name, scenario, ctrl_cfg, duration, "direct", "lockstep", t, out.gamma, gamma_d,
                   out.current, out.diag, out.x3_true, out.modal, out.d_acc, wall, status_any)
     res.status = out.status
+    res.summary["cpu_s"] = cpu               # the loop's process CPU time (wall_s on a shared machine varies more)
     res.summary["engine"] = {"name": "compiled" if reason is None else "python",
                              "fallback_reason": None if engine == "python" else reason}
     if fault_list:

@@ -116,6 +116,7 @@ def summarise(df, spec, run: dict) -> dict:
             "wall_s": run["wall_s"], "cluster_start_s": run["cluster_start_s"], "run_wall_s": run["run_wall_s"],
             "cases_per_s": run["cases_per_s"],
             "case_wall_s_mean": _f(df["wall_s"].mean()) if len(df) else None,
+            "case_cpu_s_mean": _f(df["cpu_s"].mean()) if len(df) and "cpu_s" in df else None,
             "memory_per_worker_mb": {"max": _f(max(per_worker.values)) if len(per_worker) else None,
                                      "mean": _f(np.mean(per_worker.values)) if len(per_worker) else None,
                                      "workers_seen": int(len(per_worker))},
@@ -152,6 +153,8 @@ def format_summary(s: dict) -> str:
                      f"{r['cluster'].get('workers', '?')} workers in {r['run_wall_s']:.1f} s "
                      f"({r['cases_per_s']:.2f} cases/s; cluster start {r['cluster_start_s']:.1f} s); "
                      f"peak memory per worker {mem['max']:.0f} MB")
+        if r.get("case_cpu_s_mean") is not None:
+            lines.append(f"  per case: {r['case_wall_s_mean']:.2f} s wall, {r['case_cpu_s_mean']:.2f} s CPU (mean)")
     elif r["cases_skipped"]:
         lines.append(f"  nothing to run: all {r['cases_skipped']} cases were already in the folder")
     if r["lost"]:

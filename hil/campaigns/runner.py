@@ -30,7 +30,7 @@ from . import overrides as ov
 METRICS = ("rmse_ss_rad", "mae_ss_rad", "max_abs_error_ss_rad", "iater_ss", "iaocd_ss", "rmse_rad")
 JOINTS = ("j1", "j2", "j3")
 #: columns that describe how a case ran, not what it gave: they differ between runs
-RUN_FACTS = ("wall_s", "loop_wall_s", "worker_pid", "worker_peak_rss_mb")
+RUN_FACTS = ("wall_s", "cpu_s", "loop_wall_s", "worker_pid", "worker_peak_rss_mb")
 CRITERIA = ("nonfinite", "limits", "saturation", "tracking", "safety", "error")
 
 
@@ -122,7 +122,7 @@ def run_row(row, rules: dict | None = None) -> dict:
     rules = rules or default_rules()
     row = dict(row)
     out = _empty_outcome()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     trips: list[str] = []
     try:
         res = _run(row)
@@ -180,6 +180,7 @@ def run_row(row, rules: dict | None = None) -> dict:
     out["failure"] = trips[0] if trips else ""
     out["trips"] = ",".join(trips)
     out["wall_s"] = time.perf_counter() - t0
+    out["cpu_s"] = time.process_time() - c0
     out["loop_wall_s"] = loop_wall
     out["worker_pid"] = os.getpid()
     out["worker_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
