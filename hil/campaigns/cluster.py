@@ -12,8 +12,32 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import warnings
 
 from hdfra_rt.errors import UserError
+
+
+def add_cluster_arguments(parser) -> None:
+    """``--workers N`` | ``--scheduler ADDRESS`` (the sweep and tune commands)."""
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of the local Dask cluster (default: one per core; 0: one in-process worker)")
+    g.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask.distributed scheduler, e.g. tcp://HOST:8786")
+
+
+def require(args, *modules: str) -> None:
+    """Checks before a campaign command runs: ``--workers`` >= 0 and the campaigns'
+    optional dependencies (one UserError naming the extra)."""
+    import importlib
+
+    if args.workers is not None and args.workers < 0:
+        raise UserError(f"--workers {args.workers}: must be >= 0")
+
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError as exc:
+            raise UserError(f"campaigns need {name} ({exc}): pip install 'hdfra[campaigns]'") from None
 
 
 def default_workers() -> int:
@@ -37,12 +61,19 @@ def open_client(workers: int | None = None, scheduler: str | None = None):
         n = default_workers() if workers is None else int(workers)
         if n < 0:
             raise UserError(f"--workers {n}: must be >= 0")
-        if n == 0:
-            cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
-                                   silence_logs=logging.ERROR)
-        else:
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR, memory_limit=0)
+        # CRITICAL: a worker whose heartbeat meets the scheduler already closed (at the
+        # end of a run) logs a traceback at ERROR; the cases' own errors come back
+        # through their futures
+        with warnings.catch_warnings():
+            # the scheduler's HTTP (health) server moves to a free port when 8787 is taken
+            # (another cluster on the machine): say nothing about it
+            warnings.filterwarnings("ignore", message="Port .* is already in use")
+            if n == 0:
+                cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                                       silence_logs=logging.CRITICAL)
+            else:
+                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                       silence_logs=logging.CRITICAL, memory_limit=0)
         client = Client(cluster)
     try:
         yield client

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 
+from hil.campaigns.cluster import add_cluster_arguments, require
+
 
 def add_subparser(subparsers) -> None:
     p = subparsers.add_parser("sweep", help="Monte Carlo sweep of closed-loop cases on a Dask cluster "
@@ -14,10 +16,7 @@ def add_subparser(subparsers) -> None:
     p.add_argument("spec", metavar="SPEC.toml", help="sweep spec (docs/campaigns.md; example: examples/robustness.toml)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output folder; an existing folder of the same spec is resumed (finished cases skipped)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes of the local Dask cluster (default: one per core; 0: one in-process worker)")
-    g.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask.distributed scheduler, e.g. tcp://HOST:8786")
+    add_cluster_arguments(p)
     p.add_argument("--json", metavar="PATH", help="also write the summary here ('-' = stdout)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -26,16 +25,12 @@ def add_subparser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hdfra_rt.cli_common import write_json
-    from hdfra_rt.errors import UserError
 
-    try:
-        from hil.campaigns.report import format_summary
-        from hil.campaigns.spec import load_sweep_spec
-        from hil.campaigns.sweep import run_sweep
-    except ImportError as exc:
-        raise UserError(f"hdfra-hil sweep needs the campaigns extra ({exc}): pip install 'hdfra[campaigns]'") from None
-    if args.workers is not None and args.workers < 0:
-        raise UserError(f"--workers {args.workers}: must be >= 0")
+    require(args, "distributed", "pandas", "pyarrow")
+    from hil.campaigns.report import format_summary
+    from hil.campaigns.spec import load_sweep_spec
+    from hil.campaigns.sweep import run_sweep
+
     spec = load_sweep_spec(args.spec)
     summary = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler,
                         progress=not args.no_progress and args.json != "-", plots=not args.no_plots)

@@ -6,16 +6,15 @@ from __future__ import annotations
 
 import argparse
 
+from hil.campaigns.cluster import add_cluster_arguments, require
+
 
 def add_subparser(subparsers) -> None:
     p = subparsers.add_parser("tune", help="tune controller gains over a sweep's cases (Optuna), "
                                            "report on held-out cases, write a controller TOML")
     p.add_argument("spec", metavar="SPEC.toml", help="tune spec (docs/campaigns.md; example: examples/tune_cc.toml)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes of the local Dask cluster (default: one per core; 0: in-process)")
-    g.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask.distributed scheduler, e.g. tcp://HOST:8786")
+    add_cluster_arguments(p)
     p.add_argument("--json", metavar="PATH", help="also write the report here ('-' = stdout)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.set_defaults(func=run)
@@ -23,17 +22,12 @@ def add_subparser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hdfra_rt.cli_common import write_json
-    from hdfra_rt.errors import UserError
 
-    try:
-        from hil.campaigns.spec import load_tune_spec
-        from hil.campaigns.tune import format_report, run_tune
-    except ImportError as exc:
-        raise UserError(f"hdfra-hil tune needs the campaigns extra ({exc}): pip install 'hdfra[campaigns]'") from None
-    if args.workers is not None and args.workers < 0:
-        raise UserError(f"--workers {args.workers}: must be >= 0")
-    spec = load_tune_spec(args.spec)
-    report = run_tune(spec, args.out, workers=args.workers, scheduler=args.scheduler,
+    require(args, "distributed", "pandas", "pyarrow", "optuna")
+    from hil.campaigns.spec import load_tune_spec
+    from hil.campaigns.tune import format_report, run_tune
+
+    report = run_tune(load_tune_spec(args.spec), args.out, workers=args.workers, scheduler=args.scheduler,
                       progress=not args.no_progress and args.json != "-")
     write_json(args.json, report)
     if args.json != "-":

@@ -234,10 +234,6 @@ cdef void _set_quant(Quant* dst, tuple v):
 def unsupported_reason(devices, plant_sim, controller, faults=()):
     """Why the compiled loop cannot run this case (a sentence), or None if it can."""
     from firmware_model.canopen import EPS_S as eps_model
-    from firmware_model.encoder import EncoderNode
-    from firmware_model.pressure import PressureNode
-    from firmware_model.strain import StrainNode
-    from firmware_model.valve import ValveNode
 
     if type(plant_sim) is not CompiledPlant:
         return f"the plant {type(plant_sim).__name__} is not hil.plant.integrator.CompiledPlant"
