@@ -99,7 +99,7 @@ def run_direct_bench(quick: bool = False, repeats: int = 3) -> dict:
     }
 
 
-def run_direct_parity(duration_s: float = 10.0) -> dict:
+def run_direct_parity(duration_s: float = 10.0, cases=TABLE5_CASES) -> dict:
     """The six table5 cases on both engines: the largest relative difference of any
     metric of any joint, per case and overall, and whether the runs are bit-identical."""
     import numpy as np
@@ -107,15 +107,15 @@ def run_direct_parity(duration_s: float = 10.0) -> dict:
     from .closed_loop import run_direct
     from .scenarios import get_scenario
 
-    cases = []
-    for controller, scenario in TABLE5_CASES:
+    rows = []
+    for controller, scenario in cases:
         ref = run_direct(controller, get_scenario(scenario, 0), duration_s=duration_s, engine="python")
         got = run_direct(controller, get_scenario(scenario, 0), duration_s=duration_s, engine="compiled")
         worst = 0.0
         for key, ref_vals in ref.summary["metrics"].items():
             for a, b in zip(ref_vals, got.summary["metrics"][key]):
                 worst = max(worst, abs(b - a) / abs(a) if a else abs(b))
-        cases.append({
+        rows.append({
             "controller": controller, "scenario": scenario,
             "rmse_ss_rad_python": ref.summary["metrics"]["rmse_ss_rad"],
             "rmse_ss_rad_compiled": got.summary["metrics"]["rmse_ss_rad"],
@@ -123,16 +123,16 @@ def run_direct_parity(duration_s: float = 10.0) -> dict:
             "bit_identical": bool(np.array_equal(ref.gamma, got.gamma) and np.array_equal(ref.current, got.current)),
             "wall_s_python": ref.summary["wall_s"], "wall_s_compiled": got.summary["wall_s"],
         })
-    worst = max(c["max_rel_diff"] for c in cases)
+    worst = max(c["max_rel_diff"] for c in rows)
     return {
         "duration_s": duration_s,
         "metrics_compared": "every key of summary.metrics, per joint (relative)",
-        "cases": cases,
+        "cases": rows,
         "max_rel_diff": worst,
         "tolerance": PARITY_TOLERANCE,
         "within_tolerance": worst <= PARITY_TOLERANCE,
-        "bit_identical": all(c["bit_identical"] for c in cases),
-        "speedup_loop": sum(c["wall_s_python"] for c in cases) / sum(c["wall_s_compiled"] for c in cases),
+        "bit_identical": all(c["bit_identical"] for c in rows),
+        "speedup_loop": sum(c["wall_s_python"] for c in rows) / sum(c["wall_s_compiled"] for c in rows),
     }
 
 

@@ -114,3 +114,13 @@ def test_disturbance_table_equals_the_per_step_disturbance():
     steps = np.array([np.concatenate(s.disturbance(k * h, k)) for k in range(n)])
     np.testing.assert_array_equal(table, steps)
     assert not get_scenario("paper-nominal").disturbance_table(10, h).any()
+
+
+def test_bench_reports_the_direct_wall_time_and_the_parity_it_measured():
+    from hil.bench_hil import run_direct_bench, run_direct_parity
+
+    d = run_direct_bench(quick=True)
+    assert d["engine"] == "compiled" and d["wall_10s_s"] > 0 and d["meets_target"] == (d["wall_10s_s"] <= 0.3)
+    assert d["plant_only_10s_s"] > 0 and d["loop_cpu_10s_s"] > 0
+    p = run_direct_parity(1.1, cases=(("pid", "paper-disturbed"),))
+    assert p["cases"][0]["bit_identical"] and p["max_rel_diff"] == 0.0 and p["within_tolerance"]
