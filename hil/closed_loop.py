@@ -177,7 +177,7 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
     duration = float(duration_s if duration_s is not None else scenario.duration_s)
     h = ctrl_cfg.substep_s
     n = int(round(duration / h))
-    fault_list = direct_faults(faults)
+    fault_list = direct_faults(faults, ctrl_cfg.bus.profile())
     plant = Plant(plant_params)
     rest = plant.reset(scenario.gamma0)
     # the devices in the controller's bus profile, configured as its commissioning plan
@@ -230,12 +230,12 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
 ENGINES = ("auto", "compiled", "python")
 
 
-def direct_faults(faults) -> list:
+def direct_faults(faults, profile=None) -> list:
     """The faults the direct transport can inject (``drop`` and the device-level kinds),
     parsed; any other kind is a user error naming it."""
     from .faults import DEVICE_KINDS, parse_fault
 
-    out = [parse_fault(f) if isinstance(f, str) else f for f in faults or ()]
+    out = [parse_fault(f, profile) if isinstance(f, str) else f for f in faults or ()]
     for f in out:
         if f.kind != "drop" and f.kind not in DEVICE_KINDS:
             raise UserError(f"--fault {f.spec!r}: {f.kind} needs a bus transport (--transport virtual); "

@@ -248,6 +248,9 @@ def unsupported_reason(devices, plant_sim, controller, faults=()):
         return f"more than {MAX_LOSS} drop faults"
     if not devices.booted:
         return "the devices are not booted"
+    if getattr(devices, "mapped", False):
+        return (f"bus profile {devices.profile.name}: the compiled loop models the fixed hdfra-e2e devices, "
+                "not CiA 301 mapped PDOs")
     for node in devices.nodes:
         if node.nmt.state != "OPERATIONAL":
             return f"{node.name} is {node.nmt.state}, not OPERATIONAL"
