@@ -101,16 +101,42 @@ def rest_state(params: PlantParams, gamma0=(0.0, 0.0, 0.0), plant: CompiledPlant
     return RestState(y, hold, tau)
 
 
+def paper_rest_state(params, gamma0=(0.0, 0.0, 0.0), plant=None) -> RestState:
+    """The paper's plant at rest at gamma0: static beam deflection, joint torques u equal
+    to the static load, and the currents that hold them (eq. 15 with gamma' = 0:
+    C I = A u)."""
+    from .paper_integrator import PaperPlant
+
+    plant = plant or PaperPlant(params)
+    gamma0 = np.asarray(gamma0, dtype=float)
+    p0 = static_modal_deflection(plant, gamma0)
+    q0 = np.concatenate([gamma0, p0])
+    tau = plant.bias(q0, np.zeros(5))[:3]
+    coef = plant.coefficients
+    y = np.zeros(plant.ny)
+    y[:5] = q0
+    y[10:13] = tau
+    return RestState(y, coef["A"] * tau / coef["C"], tau)
+
+
 class Plant:
-    """CompiledPlant plus its parameters and a well-defined start."""
+    """The compiled plant (CompiledPlant, or PaperPlant for the paper's own model) plus
+    its parameters and a well-defined start."""
 
     def __init__(self, params: PlantParams | None = None, actuators_on: bool = True):
         self.params = params or load_plant_params()
-        self.sim = CompiledPlant(self.params, actuators_on)
+        self.is_paper = getattr(self.params, "kind", "physical") == "paper"
+        if self.is_paper:
+            from .paper_integrator import PaperPlant
+
+            self.sim = PaperPlant(self.params, actuators_on)
+        else:
+            self.sim = CompiledPlant(self.params, actuators_on)
         self.rest: RestState | None = None
 
     def reset(self, gamma0=(0.0, 0.0, 0.0)) -> RestState:
-        self.rest = rest_state(self.params, gamma0, self.sim)
+        make = paper_rest_state if self.is_paper else rest_state
+        self.rest = make(self.params, gamma0, self.sim)
         self.sim.set_state(self.rest.y)
         self.sim.t = 0.0
         return self.rest

@@ -118,6 +118,7 @@ class PlantParams:
 
     values: Mapping[str, Any]
     source: str
+    kind = "physical"            # the valve-controlled plant (PaperPlantParams.kind: "paper")
 
     def __getitem__(self, key: str) -> Any:
         return self.values[key]
@@ -182,11 +183,25 @@ def resolve_key(key: str) -> str:
     return ALIASES.get(key, key)
 
 
+PACKAGED_PLANTS = ("default", "paper")
+
+
 def load_plant_params(path: str | Path | None = None,
-                      overrides: Mapping[str, Any] | None = None) -> PlantParams:
-    """Load and validate a plant file (default: the packaged Table 3 file)."""
+                      overrides: Mapping[str, Any] | None = None):
+    """Load and validate a plant file (default: the packaged Table 3 file).
+
+    ``path`` may also name a packaged plant: ``default`` or ``paper`` (the paper's own
+    model, hil/plant/paper_plant.toml). A file whose ``hydraulics.model`` is ``eq15`` is
+    a paper plant too: the result is then a PaperPlantParams (hil.plant.paper_params).
+    """
+    from .paper_params import PAPER_PLANT_FILE, is_paper_plant_file, load_paper_plant_params
+
+    if path in PACKAGED_PLANTS:
+        path = PAPER_PLANT_FILE if path == "paper" else None
     path = Path(path) if path else DEFAULT_PLANT_FILE
     raw = load_toml(str(path))
+    if is_paper_plant_file(raw):
+        return load_paper_plant_params(path, overrides, raw)
     values = PLANT_SCHEMA.validate(raw, str(path))
     if overrides:
         extra = {resolve_key(k): val for k, val in overrides.items()}
