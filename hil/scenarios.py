@@ -49,12 +49,24 @@ class Scenario:
         return shape * w[0], shape * w[1]
 
 
+def reference_start(trajectory=PAPER_TRAJECTORY) -> tuple[float, float, float]:
+    """The desired joint angles at t = 0."""
+    from hdfra_rt.reference import reference_table
+
+    return tuple(float(x) for x in reference_table(trajectory, 0.0, 0.01)[0, :, 0])
+
+
 def get_scenario(name: str, seed: int = 0) -> Scenario:
-    if name == "paper-nominal":
-        return Scenario(name, disturbed=False, seed=seed)
-    if name == "paper-disturbed":
-        return Scenario(name, disturbed=True, seed=seed)
-    raise UserError(f"unknown scenario {name!r}; choose paper-nominal or paper-disturbed")
+    """paper-nominal / paper-disturbed: the arm starts at rest at gamma = 0, as section 5
+    prints it (so joint 1 starts 1 rad from cos 0). The -rest variants start the arm at
+    rest on the reference, gamma(0) = gamma_d(0) = (1, 0, 0): the start the paper's
+    figures imply (errors of 1e-4 rad from t = 0)."""
+    on_reference = name.endswith("-rest")
+    base = name[:-len("-rest")] if on_reference else name
+    if base not in ("paper-nominal", "paper-disturbed"):
+        raise UserError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+    gamma0 = reference_start() if on_reference else (0.0, 0.0, 0.0)
+    return Scenario(name, gamma0=gamma0, disturbed=base == "paper-disturbed", seed=seed)
 
 
-SCENARIOS = ("paper-nominal", "paper-disturbed")
+SCENARIOS = ("paper-nominal", "paper-disturbed", "paper-nominal-rest", "paper-disturbed-rest")

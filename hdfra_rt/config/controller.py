@@ -19,6 +19,7 @@ from .schema import Field, Schema, load_toml
 
 DEFAULT_CONTROLLER_FILE = Path(__file__).with_name("controller.toml")
 PAPER_TABLE4_FILE = Path(__file__).with_name("paper_table4.toml")
+PACKAGED_CONTROLLERS = {"default": DEFAULT_CONTROLLER_FILE, "paper": PAPER_TABLE4_FILE}
 
 INF = math.inf
 
@@ -42,13 +43,35 @@ def V(key, default, n, unit="", doc="", lo=None, hi=None):
     return Field(key, "floats", tuple(default), unit, doc, lo=lo, hi=hi, length=n)
 
 
+def S(key, default, choices, doc=""):
+    """One of a few named forms (the first choice is the shipped one)."""
+    return Field(key, "str", default, "", doc, choices=tuple(choices))
+
+
+def B(key, default, doc=""):
+    return Field(key, "bool", default, "", doc)
+
+
+# the paper's forms of the blocks (docs/control.md, "The paper's scheme as printed"):
+# each is a switch whose first choice is the shipped form
+TD_FORMS = ("feedforward", "paper")
+BESO_FORMS = ("position3", "paper")
+VELOCITY_INPUTS = ("encoder_difference", "measured")
+SFS_FORMS = ("damping", "paper")
+TORQUE_UNITS = ("per_unit", "newton_metre")
+PID_REFERENCES = ("td", "trajectory")
+HYDRAULIC_MODELS = ("valve", "eq15")
+
+
 FIELDS = [
     P("schedule.major_period_s", 0.01, "s", "major cycle (SRS rate)", hi=1.0),
     Field("schedule.substeps", "int", 10, "1", "fast substeps per major cycle", lo=1, hi=100),
-    P("limits.valve_current_max_a", 0.025, "A", "setpoint saturation", hi=1.0),
+    P("limits.valve_current_max_a", 0.025, "A", "setpoint saturation", hi=100.0),
     F("limits.torque_capacity_fraction", 0.8, "1", "torque reference clip", lo=0.05, hi=1.0),
     V("td.r_rad_s2", (10.0, 2.0, 2.0), 3, "rad/s^2", "TD acceleration margin per joint"),
     P("td.h0_s", 0.1, "s", "TD filter factor"),
+    S("td.form", "feedforward", TD_FORMS,
+      "feedforward: fhan on the reference's own error with v', v'' fed forward; paper: eq. 35 on v alone"),
     P("srs.alpha", 1.0, "1", "surface gain on sig(e)^(a/b)"),
     P("srs.beta_s", 0.0667, "s^(p/q)", "surface gain on sig(e')^(p/q)"),
     Field("srs.a", "int", 51, "1", "odd exponent numerator", lo=1),
@@ -64,6 +87,8 @@ FIELDS = [
     N("srs.boundary_layer", 1e-4, "rad", "switching boundary layer"),
     N("srs.k_linear_1_s2", 350.0, "1/s^2", "linear reaching gain"),
     P("srs.nu_max_rad_s2", 200.0, "rad/s^2", "virtual acceleration limit"),
+    B("srs.rigid_feedforward", True,
+      "torque reference G1 nu + Phi1 (true) or G1 nu with Phi1 left to the observer, as eq. 34 puts it in f(x)"),
     P("beso.omega0_rad_s", 60.0, "rad/s", "base observer bandwidth"),
     N("beso.eta", 0.7, "1/s", "bandwidth adaptation rate"),
     P("beso.xi_ref_rad", 1.4e-6, "rad", "adaptation error scale"),
@@ -73,10 +98,16 @@ FIELDS = [
       "per joint: 1 = the measured actuator torque drives the observer's prediction, 0 = the reference",
       lo=0.0, hi=1.0),
     P("beso.deficit_omega_rad_s", 60.0, "rad/s", "bandwidth at which the SRS law compensates the torque-loop deficit"),
+    S("beso.form", "position3", BESO_FORMS,
+      "position3: third-order ESO on the encoder position, torque units; paper: eq. 40 on the velocity"),
+    P("beso.theta", 0.5, "1", "eq. 40 correction weight (paper form only)"),
+    S("beso.velocity_input", "encoder_difference", VELOCITY_INPUTS,
+      "paper form: the velocity it observes (the arm's encoders give positions only)"),
     Field("sfs.enabled", "bool", True, "", "flexible subsystem control on"),
     V("sfs.mode_gain", (1.0, 0.0), 2, "1", "per-mode activation"),
     N("sfs.damping_ratio_target", 0.1, "1", "linear modal damping target", hi=1.0),
     P("sfs.observer_omega_rad_s", 600.0, "rad/s", "modal observer bandwidth"),
+    S("sfs.form", "damping", SFS_FORMS, "damping: modal damping law; paper: the AFTSM-ADRC law of eqs. 56-57"),
     N("sfs.torque_limit_nm", 2000.0, "N m", "SFS torque authority"),
     P("fhs.lambda", 20.0, "1/s", "SMO switching gain"),
     N("fhs.lambda3", 2e4, "1/s^2", "SMO disturbance adaptation"),
@@ -86,6 +117,9 @@ FIELDS = [
     P("fhs.epsilon2", 0.1, "1", "surface boundary layer"),
     Field("fhs.use_observer_state", "bool", False, "", "ISMC on the SMO's torque estimate (else the measurement)"),
     F("fhs.velocity_feedforward_weight", 1.0, "1", "B gamma' term: 1 = TD velocity, 0 = estimate", lo=0.0, hi=1.0),
+    S("fhs.torque_unit", "per_unit", TORQUE_UNITS, "unit of the FHS state: per unit of the stall torque, or N m"),
+    B("fhs.disturbance_feedforward", True, "the SMO's d1 estimate is fed forward in the ISMC law (eq. 64)"),
+    B("fhs.integral", True, "the ISMC surface has its integral term (eq. 62)"),
     P("adrc.omega0_rad_s", 60.0, "rad/s", "LESO bandwidth"),
     N("adrc.k1", 225.0, "1/s^2", "NLSEF position gain"),
     N("adrc.k2", 30.0, "1/s", "NLSEF velocity gain"),
@@ -97,6 +131,7 @@ FIELDS = [
     N("pid.kd_ma_s_rad", 10.0, "mA s/rad", "derivative gain"),
     N("pid.tau_d_s", 0.02, "s", "derivative filter"),
     N("pid.kaw_1_s", 10.0, "1/s", "back-calculation gain"),
+    S("pid.reference", "td", PID_REFERENCES, "the PID's reference: the TD output, or the trajectory itself"),
     P("nominal.link1_length_m", 1.8, "m"),
     P("nominal.link2_length_m", 2.5, "m"),
     P("nominal.link3_length_m", 6.0, "m"),
@@ -111,7 +146,7 @@ FIELDS = [
     P("nominal.link3_half_depth_m", 0.1, "m"),
     V("nominal.gauge_positions_m", (0.6, 3.0), 2, "m", "strain gauge positions along link 3"),
     N("nominal.payload_mass_kg", 10.0, "kg"),
-    P("nominal.turntable_inertia_kgm2", 150.0, "kg m^2"),
+    N("nominal.turntable_inertia_kgm2", 150.0, "kg m^2"),
     P("nominal.gravity_m_s2", 9.8, "m/s^2"),
     P("nominal.supply_pressure_pa", 28e6, "Pa"),
     N("nominal.return_pressure_pa", 0.3e6, "Pa"),
@@ -130,6 +165,10 @@ FIELDS = [
     V("nominal.cylinder_cap_area_m2", (0.02, 0.02), 2, "m^2"),
     V("nominal.cylinder_annulus_area_m2", (0.015, 0.015), 2, "m^2"),
     V("nominal.cylinder_dead_volume_m3", (3e-4, 3e-4), 2, "m^3"),
+    S("nominal.hydraulic_model", "valve", HYDRAULIC_MODELS,
+      "valve: motor + two cylinders linearised at the measured pressures; eq15: the paper's eq. 15 on every joint"),
+    P("nominal.equivalent_volume_m3", 0.002, "m^3", "upsilon of eq. 14 (eq15 model)"),
+    N("nominal.load_pressure_pa", 5e6, "Pa", "P_3 in sigma_1 (eq15 model)"),
 ]
 
 
@@ -147,6 +186,13 @@ RULES = [
     *[(f"fhs.{k}", (lambda k: lambda v: None if all(x > 0 for x in v[f"fhs.{k}"]) else "every value must be > 0")(k))
       for k in ("lambda1", "lambda2")],
     ("td.r_rad_s2", lambda v: None if all(x > 0 for x in v["td.r_rad_s2"]) else "every value must be > 0"),
+    ("beso.form", lambda v: None if v["beso.form"] != "paper" or not any(v["beso.measured_torque_weight"])
+     else "the paper's eq. 40 takes no measured torque: set beso.measured_torque_weight = [0, 0, 0]"),
+    ("td.h0_s", lambda v: None if v["td.h0_s"] >= v["schedule.major_period_s"]
+     else f"must be >= the major period {v['schedule.major_period_s']:g} s (fhan's filter factor h0 >= h)"),
+    ("nominal.load_pressure_pa", lambda v: None if v["nominal.hydraulic_model"] != "eq15"
+     or v["nominal.load_pressure_pa"] < v["nominal.supply_pressure_pa"]
+     else "must be below nominal.supply_pressure_pa (sigma_1 takes sqrt(P_1 - P_3))"),
     ("nominal.supply_pressure_pa", lambda v: None if v["nominal.supply_pressure_pa"] > v["nominal.return_pressure_pa"]
      else "supply pressure must exceed the return pressure"),
     ("nominal.gauge_positions_m", lambda v: None
@@ -184,7 +230,11 @@ class ControllerConfig:
 
 def load_controller_config(path: str | Path | None = None,
                            overrides: Mapping[str, Any] | None = None) -> ControllerConfig:
-    """Load a controller TOML (default: the packaged file), validate, apply overrides."""
+    """Load a controller TOML (default: the packaged file), validate, apply overrides.
+
+    ``path`` may also name a packaged file: ``default``, or ``paper`` (the paper's scheme
+    as printed, paper_table4.toml)."""
+    path = PACKAGED_CONTROLLERS.get(path, path) if isinstance(path, str) else path
     path = Path(path) if path else DEFAULT_CONTROLLER_FILE
     values = CONTROLLER_SCHEMA.validate(load_toml(str(path)), str(path))
     if overrides:

@@ -159,6 +159,7 @@ ctypedef struct ISMCParams:
     double h            # step [s]
     double u_min        # output limits (may be -inf / inf)
     double u_max
+    int integral        # 1: s1 = e1 + lam1 integral(e1) (eq. 62); 0: s1 = e1 (no integral)
 
 ctypedef struct ISMCState:
     double integ        # integral of e1 [units s]

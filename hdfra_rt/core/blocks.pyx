@@ -387,7 +387,10 @@ cdef int ismc_step(const ISMCParams* p, ISMCState* st, double xref, double xref_
             and isfinite(dh)):
         return BLK_BAD_INPUT
     e1 = xref - x
-    integ = st.integ + p.h * e1
+    if p.integral:
+        integ = st.integ + p.h * e1
+    else:
+        integ = 0.0
     u_raw = _ismc_law(p, e1, integ, xref_dot, x, known, dh, &s1)
     if u_raw > p.u_max or u_raw < p.u_min:
         status = BLK_SATURATED
@@ -780,11 +783,12 @@ cdef class ISMC:
     cdef ISMCState st
     cdef public int status
 
-    def __init__(self, A, C, lam1, lam2, eps2, h, u_min=-INFINITY, u_max=INFINITY):
+    def __init__(self, A, C, lam1, lam2, eps2, h, u_min=-INFINITY, u_max=INFINITY, bint integral=True):
         v = _ref.validate_ismc(A, C, lam1, lam2, eps2, h, u_min, u_max)
         self.p.A = v["A"]; self.p.C = v["C"]; self.p.lam1 = v["lam1"]; self.p.lam2 = v["lam2"]
         self.p.eps2 = v["eps2"]; self.p.h = v["h"]
         self.p.u_min = v["u_min"]; self.p.u_max = v["u_max"]
+        self.p.integral = 1 if integral else 0
         self.reset()
 
     def reset(self):

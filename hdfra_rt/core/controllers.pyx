@@ -26,7 +26,8 @@ from hdfra_rt.core.blocks cimport (fhan, clamp, sat, fal, eso3_gains, TDParams, 
                                    ismc_reset, PIDParams, PIDState, pid_step, pid_seed,
                                    pid_reset, NLSEFParams, NLSEFState, nlsef_step, nlsef_reset,
                                    LESOParams, LESO2State, leso2_step, leso2_seed, LESO3State,
-                                   LESOParams, leso3_step, leso3_seed, BLK_SATURATED)
+                                   LESOParams, leso3_step, leso3_seed, BLK_SATURATED, BESOParams,
+                                   BESOState, beso_step, beso_seed)
 
 from .nominal import build_nominal
 
@@ -68,6 +69,29 @@ cdef inline void tdff_step(const TDParams* p, TDff* st, const double* pos, const
         out_acc[j] = f
         st.x1[j] += p.h * st.x2[j] + 0.5 * p.h * p.h * f
         st.x2[j] += p.h * f
+
+
+# The TD of eqs. 35-37 as printed (td.form = paper): fhan on the reference position alone,
+# Euler update; the outputs are x1, x2 and the fhan value (x2's rate).
+cdef inline void tdpaper_step(const TDParams* p, TDff* st, const double* pos, double* out_pos,
+                              double* out_vel, double* out_acc) noexcept nogil:
+    cdef int j
+    cdef double f
+    for j in range(3):
+        f = fhan(st.x1[j] - pos[j], st.x2[j], st.r[j], p.h0)
+        out_pos[j] = st.x1[j]
+        out_vel[j] = st.x2[j]
+        out_acc[j] = f
+        st.x1[j] += p.h * st.x2[j]
+        st.x2[j] += p.h * f
+
+
+cdef inline void td_any_step(bint paper, const TDParams* p, TDff* st, const double* pos, const double* vel,
+                             const double* acc, double* out_pos, double* out_vel, double* out_acc) noexcept nogil:
+    if paper:
+        tdpaper_step(p, st, pos, out_pos, out_vel, out_acc)
+    else:
+        tdff_step(p, st, pos, vel, acc, out_pos, out_vel, out_acc)
 
 
 cdef class Controller:
@@ -214,8 +238,10 @@ cdef class Controller:
         return np.array([c.valve_current_a[0], c.valve_current_a[1], c.valve_current_a[2]]), status
 
     def step_arrays(self, double[::1] pos, double[::1] pa, double[::1] pb, double[::1] strain,
-                    unsigned int fresh_mask, double[::1] out_current):
-        """Allocation-free substep for the in-process harness; returns the status."""
+                    unsigned int fresh_mask, double[::1] out_current, double[::1] vel=None):
+        """Allocation-free substep for the in-process harness; returns the status.
+        vel: measured joint velocities (only the paper's BESO with velocity_input =
+        measured reads them; the arm's encoders give positions)."""
         cdef Measurement m
         cdef Command c
         cdef int j, status
@@ -224,7 +250,7 @@ cdef class Controller:
             m.joint_pos_rad[j] = pos[j]
             m.p_a_pa[j] = pa[j]
             m.p_b_pa[j] = pb[j]
-            m.joint_vel_rad_s[j] = 0.0
+            m.joint_vel_rad_s[j] = 0.0 if vel is None else vel[j]
         m.strain[0] = strain[0]
         m.strain[1] = strain[1]
         m.fresh_mask = fresh_mask
@@ -257,10 +283,12 @@ cdef void _fill_measurement(Measurement* m, object d) except *:
     pa = d["p_a_pa"]
     pb = d["p_b_pa"]
     strain = d.get("strain", (0.0, 0.0))
+    vel = d.get("joint_vel_rad_s", (0.0, 0.0, 0.0))
     for j in range(3):
         m.joint_pos_rad[j] = pos[j]
         m.p_a_pa[j] = pa[j]
         m.p_b_pa[j] = pb[j]
+        m.joint_vel_rad_s[j] = vel[j]
     m.strain[0] = strain[0]
     m.strain[1] = strain[1]
     m.fresh_mask = d.get("fresh_mask", FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS)
@@ -335,6 +363,22 @@ cdef class CompositeController(Controller):
     cdef double dtau_p[3]          # its double integral (N m s^2)
     cdef double dflt[9]            # triple low-pass of dtau, 3 stages per joint (N m)
     cdef double x3_law[3]          # the disturbance the SRS law compensates (rad/s^2)
+    # the paper's forms of the blocks (docs/control.md, "The paper's scheme as printed")
+    cdef bint td_paper             # TD of eqs. 35-37 on the reference alone
+    cdef bint phi_ff               # torque reference G1 nu + Phi1 (else G1 nu: Phi1 left in x3)
+    cdef bint beso_paper           # BESO of eq. 40 on the velocity, x3 in accelerations
+    cdef bint vel_measured         # its velocity: measured (else the encoders' backward difference)
+    cdef double theta
+    cdef BESOParams bp[3]
+    cdef BESOState bst[3]
+    cdef double y_last[3]          # last encoder sample per joint and its time (backward difference)
+    cdef double t_last[3]
+    cdef bint sfs_paper            # SFS law of eqs. 56-57 (the SRS law on the modes)
+    cdef AFTSMState sfs_ast[2]
+    cdef double nu_modal[2]        # modal accelerations the SFS torques ask for (observer input)
+    cdef bint dh_ff                # the SMO's d1 estimate fed forward in the ISMC (eq. 64)
+    cdef double scale[3]           # unit of the FHS state per actuator (stall torque or 1 N m)
+    cdef double eq15_c[3]          # eq. 15's constant C per joint (0: the valve linearisation)
 
     def __init__(self, cfg):
         super().__init__(cfg)
@@ -345,6 +389,7 @@ cdef class CompositeController(Controller):
             self.td.r[j] = v["td.r_rad_s2"][j]
         self.tdp.h = T
         self.tdp.h0 = v["td.h0_s"]
+        self.td_paper = v["td.form"] == "paper"
         self.ap.alpha = v["srs.alpha"]
         self.ap.beta = v["srs.beta_s"]
         self.ap.a = v["srs.a"]
@@ -361,19 +406,24 @@ cdef class CompositeController(Controller):
         self.ap.reach.phi = v["srs.boundary_layer"]
         self.k_lin = v["srs.k_linear_1_s2"]
         self.nu_max = v["srs.nu_max_rad_s2"]
+        self.phi_ff = v["srs.rigid_feedforward"]
         self.omega0 = v["beso.omega0_rad_s"]
         self.eta = v["beso.eta"]
         self.xi_ref = v["beso.xi_ref_rad"]
         self.tau_gamma = v["beso.tau_gamma_s"]
         for j in range(3):
             self.gamma_max[j] = v["beso.gamma_max"][j]
+        self.beso_paper = v["beso.form"] == "paper"
+        self.theta = v["beso.theta"]
+        self.vel_measured = v["beso.velocity_input"] == "measured"
         self.sfs_on = v["sfs.enabled"]
+        self.sfs_paper = v["sfs.form"] == "paper"
         self.sfs_gain[0] = v["sfs.mode_gain"][0]
         self.sfs_gain[1] = v["sfs.mode_gain"][1]
         self.sfs_zeta = v["sfs.damping_ratio_target"]
         self.sfs_limit = v["sfs.torque_limit_nm"]
         self.mop.omega = v["sfs.observer_omega_rad_s"]
-        self.mop.b0 = 0.0
+        self.mop.b0 = 1.0 if self.sfs_paper else 0.0
         self.mop.h = 2.0 * self.sch.substep_s
         arm = build_nominal(cfg)["arm"]
         # modal frequencies of the nominal beam (joints locked): sqrt(K_i / M_ii)
@@ -390,8 +440,14 @@ cdef class CompositeController(Controller):
         self.ismp.h = self.sch.substep_s
         self.ismp.u_min = -self.i_max
         self.ismp.u_max = self.i_max
+        self.ismp.integral = 1 if v["fhs.integral"] else 0
         self.vel_ref_weight = v["fhs.velocity_feedforward_weight"]
         self.use_smo_state = v["fhs.use_observer_state"]
+        self.dh_ff = v["fhs.disturbance_feedforward"]
+        eq15_c = build_nominal(cfg)["eq15_c"]
+        for j in range(3):
+            self.scale[j] = self.nom.act[j].torque_scale_nm if v["fhs.torque_unit"] == "per_unit" else 1.0
+            self.eq15_c[j] = eq15_c[j]
         self.law_kind = 0
         self.eso_torque_frame = True
         self.torque_aided = False
@@ -434,24 +490,38 @@ cdef class CompositeController(Controller):
         for j in range(3):
             hyd_coeffs(&self.nom, j, m.joint_pos_rad[j], m.p_a_pa[j], m.p_b_pa[j], &hc)
             self.tau_ref[j] = hc.torque_nm
-            smo_seed(&self.smo[j], hc.torque_nm / self.nom.act[j].torque_scale_nm, 0.0)
+            smo_seed(&self.smo[j], hc.torque_nm / self.scale[j], 0.0)
             # at rest the actuators hold the true static load: what the nominal model does
             # not explain of it is the initial lumped disturbance (so tau_ref = tau_meas)
-            mismatch[j] = Phi[j] - hc.torque_nm
-        if self.eso_torque_frame:
+            mismatch[j] = (Phi[j] if self.phi_ff else 0.0) - hc.torque_nm
+        if self.beso_paper:
+            solve3(self.G1, mismatch, self.x3_hat)
+            for j in range(3):
+                self.bp[j].omega0 = self.omega0
+                self.bp[j].theta = self.theta
+                self.bp[j].eta = self.eta
+                self.bp[j].xi_ref = self.xi_ref
+                self.bp[j].tau_gamma = self.tau_gamma
+                self.bp[j].gamma_max = self.gamma_max[j]
+                self.bp[j].b0 = 1.0
+                self.bp[j].h = self.sch.major_period_s
+                beso_seed(&self.bp[j], &self.bst[j], 0.0, self.x3_hat[j])
+                self.y_last[j] = m.joint_pos_rad[j]
+                self.t_last[j] = self.k_sub * self.sch.substep_s
+        elif self.eso_torque_frame:
             for j in range(3):
                 self.eso.ztau[j] = mismatch[j]
-        else:
-            solve3(self.G1, mismatch, self.eso.ztau)
-        if self.eso_torque_frame:
             solve3(self.G1, self.eso.ztau, self.x3_hat)
         else:
+            solve3(self.G1, mismatch, self.eso.ztau)
             for j in range(3):
                 self.x3_hat[j] = self.eso.ztau[j]
         for j in range(3):
             self.x3_law[j] = self.x3_hat[j]
         for j in range(2):
             leso3_seed(&self.mst[j], 0.0, 0.0, 0.0)
+            aftsm_reset(&self.sfs_ast[j])
+            self.nu_modal[j] = 0.0
         self._modal_from_strain(m)
         for j in range(2):
             leso3_seed(&self.mst[j], self.diag.modal_hat[j], 0.0, 0.0)
@@ -512,6 +582,31 @@ cdef class CompositeController(Controller):
             for j in range(3):                # conventional: x3 itself is the state
                 self.eso.ztau[j] += w[j]
 
+    cdef void _beso_update_paper(self, const Measurement* m, const int* fresh, double T, double t) noexcept nogil:
+        # eq. 40 per joint on the velocity (measured, or the encoder's backward difference),
+        # disturbance in joint accelerations; the commanded acceleration is its g(x) I.
+        # A joint without a sample is predicted.
+        cdef int j
+        cdef double v
+        for j in range(3):
+            self.bp[j].h = T
+            if fresh[j]:
+                if self.vel_measured:
+                    v = m.joint_vel_rad_s[j]
+                else:
+                    v = (m.joint_pos_rad[j] - self.y_last[j]) / (t - self.t_last[j])
+                beso_step(&self.bp[j], &self.bst[j], v, self.nu_applied[j])
+                self.y_last[j] = m.joint_pos_rad[j]
+                self.t_last[j] = t
+                self.eso.z1[j] = m.joint_pos_rad[j]
+            else:
+                self.eso.z1[j] += T * self.eso.z2[j]
+                self.bst[j].z1 += T * (self.bst[j].z2 + self.nu_applied[j])
+            self.eso.z2[j] = self.bst[j].z1
+            self.x3_hat[j] = self.bst[j].z2
+            self.eso.gamma[j] = self.bst[j].gamma
+            self.eso.omega[j] = self.bst[j].omega
+
     cdef int _srs_step(self, const Measurement* m) noexcept nogil:
         cdef double T = self.sch.major_period_s
         cdef double t = self.diag.t_s
@@ -528,10 +623,16 @@ cdef class CompositeController(Controller):
         cdef HydCoeffs hc
         cdef bint fresh
         self.ref_at(t, pos, vel, acc)
-        tdff_step(&self.tdp, &self.td, pos, vel, acc, self.diag.xd, self.diag.xd_dot, self.diag.xd_ddot)
+        td_any_step(self.td_paper, &self.tdp, &self.td, pos, vel, acc, self.diag.xd, self.diag.xd_dot,
+                    self.diag.xd_ddot)
         # nominal rigid model at the estimated state (G1 is also the observer's map)
         nominal_rigid(&self.nom, self.eso.z1, self.eso.z2, self.G1, Phi)
-        if self.eso_torque_frame:
+        if not self.phi_ff:
+            for j in range(3):
+                Phi[j] = 0.0          # eq. 34: Phi1 is part of f(x), left to the observer
+        if self.beso_paper:
+            pass                      # x3_hat is the BESO's own (accelerations)
+        elif self.eso_torque_frame:
             solve3(self.G1, self.eso.ztau, self.x3_hat)
         else:
             for j in range(3):
@@ -650,9 +751,13 @@ cdef class CompositeController(Controller):
         if (m.fresh_mask & (FRESH_STRAINS | FRESH_STRAIN_L3)) != 0:
             self._modal_from_strain(m)
             for i in range(2):
-                leso3_step(&self.mop, &self.mst[i], self.diag.modal_hat[i], 0.0)
+                leso3_step(&self.mop, &self.mst[i], self.diag.modal_hat[i],
+                           self.nu_modal[i] if self.sfs_paper else 0.0)
                 self.diag.modal_dot_hat[i] = self.mst[i].z2
         if not self.sfs_on or not self.have_srs:
+            return
+        if self.sfs_paper:
+            self._sfs_paper()
             return
         # damping injection on each active mode: p'' = N3 tau, asked p'' = -2 zeta w p'
         for i in range(2):
@@ -668,10 +773,49 @@ cdef class CompositeController(Controller):
         for j in range(1, 3):
             self.diag.torque_sfs_nm[j] = clamp(self.diag.torque_sfs_nm[j], -self.sfs_limit, self.sfs_limit)
 
+    cdef void _sfs_paper(self) noexcept nogil:
+        # eqs. 56-57: the SRS's AFTSM-ADRC law on each active mode, regulated to zero, then
+        # the joint-2/3 torques that give those modal accelerations through N3 (minimum norm
+        # over the active modes)
+        cdef int i
+        cdef double n2, det, t2 = 0.0, t3 = 0.0
+        cdef double nu[2]
+        cdef const double* N3 = self.N3
+        for i in range(2):
+            nu[i] = 0.0
+            if self.sfs_gain[i] == 0.0:
+                continue
+            aftsm_step(&self.ap, &self.sfs_ast[i], -self.diag.modal_hat[i], -self.diag.modal_dot_hat[i], 0.0,
+                       self.mst[i].z3)
+            nu[i] = self.sfs_gain[i] * self.sfs_ast[i].nu
+        if self.sfs_gain[0] != 0.0 and self.sfs_gain[1] != 0.0:
+            det = N3[1] * N3[5] - N3[2] * N3[4]
+            if det != 0.0:
+                t2 = (N3[5] * nu[0] - N3[2] * nu[1]) / det
+                t3 = (N3[1] * nu[1] - N3[4] * nu[0]) / det
+        else:
+            for i in range(2):
+                n2 = N3[i * 3 + 1] * N3[i * 3 + 1] + N3[i * 3 + 2] * N3[i * 3 + 2]
+                if self.sfs_gain[i] != 0.0 and n2 > 0.0:
+                    t2 = N3[i * 3 + 1] * nu[i] / n2
+                    t3 = N3[i * 3 + 2] * nu[i] / n2
+        self.diag.torque_sfs_nm[1] = clamp(t2, -self.sfs_limit, self.sfs_limit)
+        self.diag.torque_sfs_nm[2] = clamp(t3, -self.sfs_limit, self.sfs_limit)
+        # what the clamped torques ask of each mode: the modal observer's input
+        for i in range(2):
+            self.nu_modal[i] = N3[i * 3 + 1] * self.diag.torque_sfs_nm[1] + N3[i * 3 + 2] * self.diag.torque_sfs_nm[2]
+
+    cdef inline void _hyd(self, int j, double gamma, double pa, double pb, HydCoeffs* hc) noexcept nogil:
+        # the nominal linearisation, with eq. 15's constant C when the model is the paper's
+        hyd_coeffs(&self.nom, j, gamma, pa, pb, hc)
+        if self.eq15_c[j] != 0.0:
+            hc.C_pos = self.eq15_c[j]
+            hc.C_neg = self.eq15_c[j]
+
     # ---------------------------------------------------------------- FHS (fast)
     cdef int _fhs_step(self, const Measurement* m, Command* out) noexcept nogil:
         cdef int j, status = CTRL_OK
-        cdef double scale, dt, dte, vel, x_now, xref, xref_dot, known, hold, i_avg, a
+        cdef double scale, dt, dte, vel, x_now, xref, xref_dot, known, hold, i_avg, a, dh
         cdef double dv[3]
         cdef double dacc[3]
         cdef HydCoeffs hc
@@ -688,10 +832,10 @@ cdef class CompositeController(Controller):
             solve3(self.G1, self.dtau_v, dv)
         for j in range(3):
             fresh_p = _joint_fresh(m.fresh_mask, FRESH_PRESSURES, FRESH_PRES_J1, j)
-            scale = self.nom.act[j].torque_scale_nm
+            scale = self.scale[j]
             vel = ((1.0 - self.vel_ref_weight) * (self.eso.z2[j] + dte * (self.nu_applied[j] + self.x3_hat[j]) + dv[j])
                    + self.vel_ref_weight * (self.diag.xd_dot[j] + dt * self.diag.xd_ddot[j]))
-            hyd_coeffs(&self.nom, j, self.eso.z1[j] + dte * self.eso.z2[j], m.p_a_pa[j], m.p_b_pa[j], &hc)
+            self._hyd(j, self.eso.z1[j] + dte * self.eso.z2[j], m.p_a_pa[j], m.p_b_pa[j], &hc)
             self.diag.torque_meas_nm[j] = hc.torque_nm
             if self.torque_aided:
                 # the deficit acts over this substep: integrate it for the observer
@@ -717,18 +861,19 @@ cdef class CompositeController(Controller):
             x_now = self.smo[j].xh if self.use_smo_state else hc.torque_nm / scale
             xref = (self.tau_ref[j] + self.tau_ref_dot[j] * dt + self.diag.torque_sfs_nm[j]) / scale
             xref_dot = self.tau_ref_dot[j] / scale
+            dh = self.smo[j].dh if self.dh_ff else 0.0
             self.ismp.A = hc.A
             self.ismp.lam1 = self.lam1_j[j]
             self.ismp.lam2 = self.lam2_j[j]
             # pick the valve's flow gain for the direction the law asks for
             trial = self.ism[j]
             self.ismp.C = hc.C_pos / scale
-            if ismc_step(&self.ismp, &trial, xref, xref_dot, x_now, known, self.smo[j].dh) & BLK_SATURATED:
+            if ismc_step(&self.ismp, &trial, xref, xref_dot, x_now, known, dh) & BLK_SATURATED:
                 status |= CTRL_SATURATED
             if trial.u < 0.0:
                 trial = self.ism[j]
                 self.ismp.C = hc.C_neg / scale
-                ismc_step(&self.ismp, &trial, xref, xref_dot, x_now, known, self.smo[j].dh)
+                ismc_step(&self.ismp, &trial, xref, xref_dot, x_now, known, dh)
             self.ism[j] = trial
             out.valve_current_a[j] = trial.u
             self.diag.torque_ref_nm[j] = xref * scale
@@ -745,6 +890,7 @@ cdef class CompositeController(Controller):
         cdef int j_in_cycle = self.k_sub % self.sch.substeps
         cdef int fresh[3]
         cdef int j, any_fresh = 0
+        cdef bint update = False
         # the observer runs on every encoder sample (once per major cycle on the default
         # bus schedule; every substep if the encoders are sampled that fast); a joint whose
         # frame is missing is predicted, the others corrected
@@ -752,14 +898,18 @@ cdef class CompositeController(Controller):
             fresh[j] = _joint_fresh(m.fresh_mask, FRESH_ENCODERS, FRESH_ENC_J1, j)
             any_fresh |= fresh[j]
         if any_fresh and self.diag.t_s > self.t_enc:
-            self._beso_update(m.joint_pos_rad, fresh, self.diag.t_s - self.t_enc)
-            self.t_enc = self.diag.t_s
+            update = True
         elif j_in_cycle == self.sch.srs_substep and self.diag.t_s - self.t_enc > 1.5 * self.sch.major_period_s:
             # every encoder sample is missing: predict over the major period, no correction
             fresh[0] = 0
             fresh[1] = 0
             fresh[2] = 0
-            self._beso_update(m.joint_pos_rad, fresh, self.diag.t_s - self.t_enc)
+            update = True
+        if update:
+            if self.beso_paper:
+                self._beso_update_paper(m, fresh, self.diag.t_s - self.t_enc, self.diag.t_s)
+            else:
+                self._beso_update(m.joint_pos_rad, fresh, self.diag.t_s - self.t_enc)
             self.t_enc = self.diag.t_s
         if j_in_cycle == self.sch.srs_substep or not self.have_srs:
             status |= self._srs_step(m)
@@ -812,6 +962,8 @@ cdef class PIDController(Controller):
     cdef PIDState pst[3]
     cdef double held[3]
     cdef bint have
+    cdef bint td_paper
+    cdef bint on_trajectory        # the PID's reference: the trajectory itself (else the TD output)
 
     def __init__(self, cfg):
         super().__init__(cfg)
@@ -821,6 +973,8 @@ cdef class PIDController(Controller):
             self.td.r[j] = v["td.r_rad_s2"][j]
         self.tdp.h = self.sch.major_period_s
         self.tdp.h0 = v["td.h0_s"]
+        self.td_paper = v["td.form"] == "paper"
+        self.on_trajectory = v["pid.reference"] == "trajectory"
         self.pp.kp = v["pid.kp_ma_rad"] * 1e-3
         self.pp.ki = v["pid.ki_ma_rad_s"] * 1e-3
         self.pp.kd = v["pid.kd_ma_s_rad"] * 1e-3
@@ -847,7 +1001,14 @@ cdef class PIDController(Controller):
         cdef double acc[3]
         if self.k_sub % self.sch.substeps == self.sch.srs_substep or not self.have:
             self.ref_at(self.diag.t_s, pos, vel, acc)
-            tdff_step(&self.tdp, &self.td, pos, vel, acc, self.diag.xd, self.diag.xd_dot, self.diag.xd_ddot)
+            if self.on_trajectory:
+                for j in range(3):
+                    self.diag.xd[j] = pos[j]
+                    self.diag.xd_dot[j] = vel[j]
+                    self.diag.xd_ddot[j] = acc[j]
+            else:
+                td_any_step(self.td_paper, &self.tdp, &self.td, pos, vel, acc, self.diag.xd, self.diag.xd_dot,
+                            self.diag.xd_ddot)
             for j in range(3):
                 pid_step(&self.pp, &self.pst[j], self.diag.xd[j], m.joint_pos_rad[j])
                 self.held[j] = self.pst[j].u

@@ -86,24 +86,42 @@ def build_nominal(cfg):
     acts = []
     dm = v["nominal.motor_displacement_m3_rad"]
     ps, pt = v["nominal.supply_pressure_pa"], v["nominal.return_pressure_pa"]
-    acts.append(dict(kind=0, base_m=0.0, rod_m=0.0, chi0_rad=0.0, area_a=dm, area_b=dm, stroke_m=0.0,
-                     vol0_m3=v["nominal.motor_chamber_volume_m3"], torque_scale_nm=dm * ps))
-    for i in range(2):
-        a, b = v["nominal.cylinder_base_mount_m"][i], v["nominal.cylinder_rod_mount_m"][i]
-        chi0 = v["nominal.cylinder_mount_angle_at_zero_rad"][i]
-        length = np.sqrt(a * a + b * b - 2 * a * b * np.cos(chi0))
-        arm0 = a * b * np.sin(chi0) / length
-        acts.append(dict(kind=1, base_m=a, rod_m=b, chi0_rad=chi0,
-                         area_a=v["nominal.cylinder_cap_area_m2"][i], area_b=v["nominal.cylinder_annulus_area_m2"][i],
-                         stroke_m=2.0 * b, vol0_m3=v["nominal.cylinder_dead_volume_m3"][i],
-                         torque_scale_nm=arm0 * ps * v["nominal.cylinder_cap_area_m2"][i]))
+    kq = v["nominal.orifice_coefficient"] * v["nominal.valve_area_gradient_m"] * np.sqrt(2.0 / v["nominal.oil_density_kg_m3"])
+    eq15_c = [0.0, 0.0, 0.0]
+    if v["nominal.hydraulic_model"] == "eq15":
+        acts, eq15_c = _eq15_actuators(v, dm, ps, kq)
+    else:
+        acts.append(dict(kind=0, base_m=0.0, rod_m=0.0, chi0_rad=0.0, area_a=dm, area_b=dm, stroke_m=0.0,
+                         vol0_m3=v["nominal.motor_chamber_volume_m3"], torque_scale_nm=dm * ps))
+        for i in range(2):
+            a, b = v["nominal.cylinder_base_mount_m"][i], v["nominal.cylinder_rod_mount_m"][i]
+            chi0 = v["nominal.cylinder_mount_angle_at_zero_rad"][i]
+            length = np.sqrt(a * a + b * b - 2 * a * b * np.cos(chi0))
+            arm0 = a * b * np.sin(chi0) / length
+            acts.append(dict(kind=1, base_m=a, rod_m=b, chi0_rad=chi0,
+                             area_a=v["nominal.cylinder_cap_area_m2"][i], area_b=v["nominal.cylinder_annulus_area_m2"][i],
+                             stroke_m=2.0 * b, vol0_m3=v["nominal.cylinder_dead_volume_m3"][i],
+                             torque_scale_nm=arm0 * ps * v["nominal.cylinder_cap_area_m2"][i]))
     return dict(
-        arm=arm, act=acts, ps_pa=ps, pt_pa=pt, beta_pa=v["nominal.bulk_modulus_pa"],
-        kq=v["nominal.orifice_coefficient"] * v["nominal.valve_area_gradient_m"] * np.sqrt(2.0 / v["nominal.oil_density_kg_m3"]),
+        arm=arm, act=acts, ps_pa=ps, pt_pa=pt, beta_pa=v["nominal.bulk_modulus_pa"], kq=kq, eq15_c=eq15_c,
         ge_m_a=v["nominal.valve_gain_m_per_a"],
         kc_m3_pa_s=v["nominal.flow_pressure_coefficient_m3_pa_s"] + v["nominal.leakage_coefficient_m3_pa_s"],
         strain_to_modal=strain_to_modal_matrix(cfg).ravel(),
     )
+
+
+def _eq15_actuators(v, dm, ps, kq):
+    """The paper's eq. 15 on every joint. A motor of displacement V_h with two ports of
+    upsilon/2 gives exactly eq. 14's A = 4 beta (omega + tau)/upsilon and
+    B = 4 beta V_h^2/upsilon (hyd_coeffs), and the torque V_h (pa - pb) = P_3 V_h of
+    eq. 13. C = 4 beta V_h sigma_1 G_e/upsilon is a constant, sigma_1 at the nominal load
+    pressure P_3: the controllers use it instead of the C linearised at the pressures."""
+    ups = v["nominal.equivalent_volume_m3"]
+    sigma1 = kq * np.sqrt(ps - v["nominal.load_pressure_pa"])
+    c = 4.0 * v["nominal.bulk_modulus_pa"] * dm * sigma1 * v["nominal.valve_gain_m_per_a"] / ups
+    acts = [dict(kind=0, base_m=0.0, rod_m=0.0, chi0_rad=0.0, area_a=dm, area_b=dm, stroke_m=0.0,
+                 vol0_m3=0.5 * ups, torque_scale_nm=dm * ps) for _ in range(3)]
+    return acts, [float(c)] * 3
 
 
 cdef void fill_nominal(NominalModel* m, dict d) except *:

@@ -582,8 +582,9 @@ class ISMC(_Block):
 
     _fields = ("integ", "e1", "s1", "u")
 
-    def __init__(self, A, C, lam1, lam2, eps2, h, u_min=-INF, u_max=INF):
+    def __init__(self, A, C, lam1, lam2, eps2, h, u_min=-INF, u_max=INF, integral=True):
         self.__dict__.update(validate_ismc(A, C, lam1, lam2, eps2, h, u_min, u_max))
+        self.integral = bool(integral)  # False: s1 = e1, a sliding mode without the integral
         self.reset()
 
     def reset(self):
@@ -600,7 +601,7 @@ class ISMC(_Block):
             self.status = BAD_INPUT
             return self.u
         e1 = xref - x
-        integ = self.integ + self.h * e1
+        integ = self.integ + self.h * e1 if self.integral else 0.0
         s1, u_raw = self._law(e1, integ, xref_dot, x, known, dh)
         st = OK
         if u_raw > self.u_max or u_raw < self.u_min:

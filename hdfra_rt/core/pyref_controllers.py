@@ -243,6 +243,7 @@ class PyNominal:
         self.act = [_Act(a) for a in d["act"]]
         for k in ("ps_pa", "pt_pa", "beta_pa", "kq", "ge_m_a", "kc_m3_pa_s"):
             setattr(self, k, float(d[k]))
+        self.eq15_c = [float(x) for x in d["eq15_c"]]
         self.strain_to_modal = [float(x) for x in d["strain_to_modal"]]
 
     def rigid(self, gamma, gamma_dot):
@@ -307,17 +308,20 @@ def matvec3(A, x):
 class Meas:
     """The fields of the C Measurement the controllers read."""
 
-    __slots__ = ("pos", "pa", "pb", "strain", "fresh")
+    __slots__ = ("pos", "pa", "pb", "strain", "fresh", "vel")
 
-    def __init__(self, pos, pa, pb, strain, fresh):
+    def __init__(self, pos, pa, pb, strain, fresh, vel=None):
         self.pos, self.pa, self.pb, self.strain, self.fresh = pos, pa, pb, strain, fresh
+        self.vel = vel if vel is not None else [0.0, 0.0, 0.0]
 
     @classmethod
     def from_dict(cls, d):
         strain = d.get("strain", (0.0, 0.0))
+        vel = d.get("joint_vel_rad_s", (0.0, 0.0, 0.0))
         return cls([float(d["joint_pos_rad"][j]) for j in range(3)], [float(d["p_a_pa"][j]) for j in range(3)],
                    [float(d["p_b_pa"][j]) for j in range(3)], [float(strain[0]), float(strain[1])],
-                   int(d.get("fresh_mask", FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS)))
+                   int(d.get("fresh_mask", FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS)),
+                   [float(vel[j]) for j in range(3)])
 
     def finite(self):
         for j in range(3):
@@ -487,10 +491,13 @@ class PyController:
         status = self.substep(Meas.from_dict(measurement), out)
         return np.array(out), status
 
-    def step_arrays(self, pos, pa, pb, strain, fresh_mask, out_current):
-        """Substep on arrays (the compiled signature); writes out_current, returns the status."""
+    def step_arrays(self, pos, pa, pb, strain, fresh_mask, out_current, vel=None):
+        """Substep on arrays (the compiled signature); writes out_current, returns the status.
+        vel: measured joint velocities (only the paper's BESO with velocity_input =
+        measured reads them; the arm's encoders give positions)."""
         out = [0.0, 0.0, 0.0]
-        m = Meas(_as_floats(pos, 3), _as_floats(pa, 3), _as_floats(pb, 3), _as_floats(strain, 2), int(fresh_mask))
+        m = Meas(_as_floats(pos, 3), _as_floats(pa, 3), _as_floats(pb, 3), _as_floats(strain, 2), int(fresh_mask),
+                 None if vel is None else _as_floats(vel, 3))
         status = self.substep(m, out)
         out_current[0], out_current[1], out_current[2] = out
         return status
@@ -526,6 +533,25 @@ class _TDff:
             self.x2[j] += h * f
 
 
+class _TDpaper(_TDff):
+    """The TD of eqs. 35-37 as printed: fhan on the reference position alone, Euler update
+    (td.form = paper; controllers.pyx tdpaper_step)."""
+
+    def step(self, pos, vel, acc, out_pos, out_vel, out_acc):
+        h = self.h
+        for j in range(3):
+            f = R.fhan(self.x1[j] - pos[j], self.x2[j], self.r[j], self.h0)
+            out_pos[j] = self.x1[j]
+            out_vel[j] = self.x2[j]
+            out_acc[j] = f
+            self.x1[j] += h * self.x2[j]
+            self.x2[j] += h * f
+
+
+def _make_td(v, T):
+    return (_TDpaper if v["td.form"] == "paper" else _TDff)(v["td.r_rad_s2"], T, v["td.h0_s"])
+
+
 # ====================================================================== CC
 class PyCompositeController(PyController):
     """Twin of controllers.CompositeController."""
@@ -537,27 +563,30 @@ class PyCompositeController(PyController):
         super().__init__(cfg)
         v = cfg.values
         T = self.major_period_s
-        self.td = _TDff(v["td.r_rad_s2"], T, v["td.h0_s"])
-        k1 = float(v["srs.k1"])
-        # the schema allows k1 = 0 (the compiled law takes it), pyref.validate_reach wants
-        # k1 > 0: validate with a placeholder, then set the configured value
-        self.ast = [R.AFTSM(v["srs.alpha"], v["srs.beta_s"], v["srs.a"], v["srs.b"], v["srs.p"], v["srs.q"],
-                            k1 if k1 > 0.0 else 1.0, v["srs.k2"], v["srs.k3"], v["srs.alpha0"], v["srs.beta0"],
-                            v["srs.c"], v["srs.boundary_layer"], R.INF) for _ in range(3)]
-        for a in self.ast:
-            a.reach.k1 = k1
+        self.td = _make_td(v, T)
+        self.ast = [_aftsm_from(v) for _ in range(3)]
         self.k_lin = float(v["srs.k_linear_1_s2"])
         self.nu_max = float(v["srs.nu_max_rad_s2"])
+        self.phi_ff = bool(v["srs.rigid_feedforward"])
         self.omega0 = float(v["beso.omega0_rad_s"])
         self.eta = float(v["beso.eta"])
         self.xi_ref = float(v["beso.xi_ref_rad"])
         self.tau_gamma = float(v["beso.tau_gamma_s"])
         self.gamma_max = [float(g) for g in v["beso.gamma_max"]]
+        self.beso_paper = v["beso.form"] == "paper"
+        self.theta = float(v["beso.theta"])
+        self.vel_measured = v["beso.velocity_input"] == "measured"
+        self.beso = None
         self.sfs_on = bool(v["sfs.enabled"])
+        self.sfs_paper = v["sfs.form"] == "paper"
         self.sfs_gain = [float(x) for x in v["sfs.mode_gain"]]
         self.sfs_zeta = float(v["sfs.damping_ratio_target"])
         self.sfs_limit = float(v["sfs.torque_limit_nm"])
-        self.mst = [R.LESO3(v["sfs.observer_omega_rad_s"], 0.0, 2.0 * self._substep_s) for _ in range(2)]
+        # the paper's SFS law reuses the SRS design (its eq. 57 follows eq. 47), the modal
+        # observer then takes the modal acceleration the law asks for as its input
+        self.sfs_ast = [_aftsm_from(v) for _ in range(2)]
+        self.mst = [R.LESO3(v["sfs.observer_omega_rad_s"], 1.0 if self.sfs_paper else 0.0, 2.0 * self._substep_s)
+                    for _ in range(2)]
         arm = self.nom.arm
         self.modal_w = [math.sqrt(arm[22] / arm[17]), math.sqrt(arm[23] / arm[19])]
         h = self._substep_s
@@ -565,9 +594,13 @@ class PyCompositeController(PyController):
         # as in the compiled code (one shared params struct there); 1.0 is a placeholder
         self.smo = [R.SMO(1.0, 1.0, v["fhs.lambda"], v["fhs.lambda3"], v["fhs.epsilon1"], h) for _ in range(3)]
         self.ism = [R.ISMC(1.0, 1.0, v["fhs.lambda1"][j], v["fhs.lambda2"][j], v["fhs.epsilon2"], h,
-                           -self.i_max, self.i_max) for j in range(3)]
+                           -self.i_max, self.i_max, integral=v["fhs.integral"]) for j in range(3)]
         self.vel_ref_weight = float(v["fhs.velocity_feedforward_weight"])
         self.use_smo_state = bool(v["fhs.use_observer_state"])
+        self.dh_ff = bool(v["fhs.disturbance_feedforward"])
+        per_unit = v["fhs.torque_unit"] == "per_unit"
+        self.scale = [self.nom.act[j].torque_scale_nm if per_unit else 1.0 for j in range(3)]
+        self.eq15_c = [float(c) for c in self.nom.eq15_c]
         self.torque_weight = [float(x) for x in v["beso.measured_torque_weight"]]
         self.torque_aided = any(x > 0.0 for x in self.torque_weight)
         self.deficit_a = math.exp(-v["beso.deficit_omega_rad_s"] * self._substep_s)
@@ -590,11 +623,21 @@ class PyCompositeController(PyController):
         self.tau_ref = [0.0] * 3
         self.tau_ref_dot = [0.0] * 3
         self.N3 = [0.0] * 6
+        self.nu_modal = [0.0] * 2
+        self.y_last = [0.0] * 3
+        self.t_last = [0.0] * 3
         self.i_sum = [0.0] * 3
         self.i_count = [0, 0, 0]
         self.t_srs = 0.0
         self.t_enc = 0.0
         self.have_srs = False
+
+    def _hyd(self, j, gamma, pa, pb):
+        """hyd_coeffs, with eq. 15's constant C when the nominal model is the paper's."""
+        arm, A, B, C_pos, C_neg, torque = hyd_coeffs(self.nom, j, gamma, pa, pb)
+        if self.eq15_c[j] != 0.0:
+            C_pos = C_neg = self.eq15_c[j]
+        return arm, A, B, C_pos, C_neg, torque
 
     def _seed(self, m):
         for j in range(3):
@@ -620,9 +663,18 @@ class PyCompositeController(PyController):
         for j in range(3):
             hc = hyd_coeffs(self.nom, j, m.pos[j], m.pa[j], m.pb[j])
             self.tau_ref[j] = hc[5]
-            self.smo[j].seed(hc[5] / self.nom.act[j].torque_scale_nm, 0.0)
-            mismatch[j] = Phi[j] - hc[5]
-        if self.eso_torque_frame:
+            self.smo[j].seed(hc[5] / self.scale[j], 0.0)
+            mismatch[j] = (Phi[j] if self.phi_ff else 0.0) - hc[5]
+        if self.beso_paper:
+            solve3(self.G1, mismatch, self.x3_hat)
+            t0 = self.k_sub * self._substep_s
+            self.beso = [R.BESO(self.omega0, self.theta, self.eta, self.xi_ref, self.tau_gamma, self.gamma_max[j],
+                                1.0, self.major_period_s) for j in range(3)]
+            for j in range(3):
+                self.beso[j].seed(0.0, self.x3_hat[j])
+                self.y_last[j] = m.pos[j]
+                self.t_last[j] = t0
+        elif self.eso_torque_frame:
             for j in range(3):
                 self.ztau[j] = mismatch[j]
             solve3(self.G1, self.ztau, self.x3_hat)
@@ -633,6 +685,8 @@ class PyCompositeController(PyController):
         self.x3_law = list(self.x3_hat)
         for j in range(2):
             self.mst[j].seed(0.0, 0.0, 0.0)
+            self.sfs_ast[j].reset()
+            self.nu_modal[j] = 0.0
         self._modal_from_strain(m)
         for j in range(2):
             self.mst[j].seed(self.diag.modal_hat[j], 0.0, 0.0)
@@ -679,6 +733,30 @@ class PyCompositeController(PyController):
             for j in range(3):
                 self.ztau[j] += w[j]
 
+    def _beso_update_paper(self, m, fresh, T, t):
+        """Eq. 40 per joint on the velocity (measured, or the encoder's backward
+        difference), disturbance in joint accelerations; the commanded acceleration is
+        its g(x) I. A joint without a sample is predicted."""
+        for j in range(3):
+            b = self.beso[j]
+            b.h = T
+            if fresh[j]:
+                if self.vel_measured:
+                    v = m.vel[j]
+                else:
+                    v = (m.pos[j] - self.y_last[j]) / (t - self.t_last[j])
+                b.step(v, self.nu_applied[j])
+                self.y_last[j] = m.pos[j]
+                self.t_last[j] = t
+                self.z1[j] = m.pos[j]
+            else:
+                self.z1[j] += T * self.z2[j]
+                b.z1 += T * (b.z2 + self.nu_applied[j])
+            self.z2[j] = b.z1
+            self.x3_hat[j] = b.z2
+            self.gamma[j] = b.gamma
+            self.omega[j] = b.omega
+
     def _srs_step(self, m):
         T = self.major_period_s
         d = self.diag
@@ -688,7 +766,11 @@ class PyCompositeController(PyController):
         self.td.step(pos, vel, acc, d.xd, d.xd_dot, d.xd_ddot)
         self.G1 = nominal_G1(self.z1, self.nom.arm)
         Phi = nominal_Phi1(self.z1, self.z2, self.nom.arm)
-        if self.eso_torque_frame:
+        if not self.phi_ff:
+            Phi = [0.0, 0.0, 0.0]        # eq. 34: Phi1 is part of f(x), left to the observer
+        if self.beso_paper:
+            pass                         # x3_hat is the BESO's own (accelerations)
+        elif self.eso_torque_frame:
             solve3(self.G1, self.ztau, self.x3_hat)
         else:
             for j in range(3):
@@ -784,9 +866,12 @@ class PyCompositeController(PyController):
         if (m.fresh & (FRESH_STRAINS | FRESH_STRAIN_L3)) != 0:
             self._modal_from_strain(m)
             for i in range(2):
-                self.mst[i].step(d.modal_hat[i], 0.0)
+                self.mst[i].step(d.modal_hat[i], self.nu_modal[i] if self.sfs_paper else 0.0)
                 d.modal_dot_hat[i] = self.mst[i].z2
         if not self.sfs_on or not self.have_srs:
+            return
+        if self.sfs_paper:
+            self._sfs_paper()
             return
         N3 = self.N3
         for i in range(2):
@@ -800,6 +885,38 @@ class PyCompositeController(PyController):
                 sfs[j] += N3[i * 3 + j] * nu_p / n2
         for j in range(1, 3):
             sfs[j] = R.clamp(sfs[j], -self.sfs_limit, self.sfs_limit)
+
+    def _sfs_paper(self):
+        """Eqs. 56-57: the SRS's AFTSM-ADRC law on each active mode, regulated to zero,
+        then the joint-2/3 torques that give those modal accelerations through N3 (the
+        minimum-norm solution over the active modes)."""
+        d = self.diag
+        N3 = self.N3
+        sfs = d.torque_sfs_nm
+        nu = [0.0, 0.0]
+        for i in range(2):
+            if self.sfs_gain[i] == 0.0:
+                continue
+            a = self.sfs_ast[i]
+            a.step(-d.modal_hat[i], -d.modal_dot_hat[i], 0.0, self.mst[i].z3)
+            nu[i] = self.sfs_gain[i] * a.nu
+        t2 = t3 = 0.0
+        if self.sfs_gain[0] != 0.0 and self.sfs_gain[1] != 0.0:
+            det = N3[1] * N3[5] - N3[2] * N3[4]
+            if det != 0.0:
+                t2 = (N3[5] * nu[0] - N3[2] * nu[1]) / det
+                t3 = (N3[1] * nu[1] - N3[4] * nu[0]) / det
+        else:
+            for i in range(2):
+                n2 = N3[i * 3 + 1] * N3[i * 3 + 1] + N3[i * 3 + 2] * N3[i * 3 + 2]
+                if self.sfs_gain[i] != 0.0 and n2 > 0.0:
+                    t2 = N3[i * 3 + 1] * nu[i] / n2
+                    t3 = N3[i * 3 + 2] * nu[i] / n2
+        sfs[1] = R.clamp(t2, -self.sfs_limit, self.sfs_limit)
+        sfs[2] = R.clamp(t3, -self.sfs_limit, self.sfs_limit)
+        # what the clamped torques ask of each mode: the modal observer's input
+        for i in range(2):
+            self.nu_modal[i] = N3[i * 3 + 1] * sfs[1] + N3[i * 3 + 2] * sfs[2]
 
     # ---------------------------------------------------------------- FHS (fast)
     def _fhs_step(self, m, out):
@@ -817,11 +934,10 @@ class PyCompositeController(PyController):
             solve3(self.G1, self.dtau_v, dv)
         for j in range(3):
             fresh_p = _joint_fresh(m.fresh, FRESH_PRESSURES, FRESH_PRES_J1, j)
-            scale = self.nom.act[j].torque_scale_nm
+            scale = self.scale[j]
             vel = ((1.0 - w) * (self.z2[j] + dte * (self.nu_applied[j] + self.x3_hat[j]) + dv[j])
                    + w * (d.xd_dot[j] + dt * d.xd_ddot[j]))
-            _, A, B, C_pos, C_neg, torque = hyd_coeffs(self.nom, j, self.z1[j] + dte * self.z2[j],
-                                                       m.pa[j], m.pb[j])
+            _, A, B, C_pos, C_neg, torque = self._hyd(j, self.z1[j] + dte * self.z2[j], m.pa[j], m.pb[j])
             d.torque_meas_nm[j] = torque
             if self.torque_aided:
                 if fresh_p:
@@ -846,17 +962,18 @@ class PyCompositeController(PyController):
             x_now = smo.xh if self.use_smo_state else torque / scale
             xref = (self.tau_ref[j] + self.tau_ref_dot[j] * dt + d.torque_sfs_nm[j]) / scale
             xref_dot = self.tau_ref_dot[j] / scale
+            dh = smo.dh if self.dh_ff else 0.0
             ism = self.ism[j]
             ism.A = A
             saved = (ism.integ, ism.e1, ism.s1, ism.u)
             ism.C = C_pos / scale
-            ism.step(xref, xref_dot, x_now, known, smo.dh)
+            ism.step(xref, xref_dot, x_now, known, dh)
             if ism.status & R.SATURATED:
                 status |= CTRL_SATURATED
             if ism.u < 0.0:
                 ism.integ, ism.e1, ism.s1, ism.u = saved
                 ism.C = C_neg / scale
-                ism.step(xref, xref_dot, x_now, known, smo.dh)
+                ism.step(xref, xref_dot, x_now, known, dh)
             out[j] = ism.u
             d.torque_ref_nm[j] = xref * scale
             d.d1_hat[j] = smo.dh
@@ -872,17 +989,33 @@ class PyCompositeController(PyController):
         d = self.diag
         j_in_cycle = self.k_sub % self._substeps
         fresh = [_joint_fresh(m.fresh, FRESH_ENCODERS, FRESH_ENC_J1, j) for j in range(3)]
+        update = None
         if any(fresh) and d.t_s > self.t_enc:
-            self._beso_update(m.pos, fresh, d.t_s - self.t_enc)
-            self.t_enc = d.t_s
+            update = fresh
         elif j_in_cycle == self.srs_substep and d.t_s - self.t_enc > 1.5 * self.major_period_s:
-            self._beso_update(m.pos, [False, False, False], d.t_s - self.t_enc)
+            update = [False, False, False]     # every encoder sample is missing: predict only
+        if update is not None:
+            if self.beso_paper:
+                self._beso_update_paper(m, update, d.t_s - self.t_enc, d.t_s)
+            else:
+                self._beso_update(m.pos, update, d.t_s - self.t_enc)
             self.t_enc = d.t_s
         if j_in_cycle == self.srs_substep or not self.have_srs:
             status |= self._srs_step(m)
         self._sfs_step(m)
         status |= self._fhs_step(m, out)
         return status
+
+
+def _aftsm_from(v):
+    """An AFTSM block from the srs.* keys. The schema allows k1 = 0 (the compiled law takes
+    it), pyref.validate_reach wants k1 > 0: validate with a placeholder, then set it."""
+    k1 = float(v["srs.k1"])
+    a = R.AFTSM(v["srs.alpha"], v["srs.beta_s"], v["srs.a"], v["srs.b"], v["srs.p"], v["srs.q"],
+                k1 if k1 > 0.0 else 1.0, v["srs.k2"], v["srs.k3"], v["srs.alpha0"], v["srs.beta0"],
+                v["srs.c"], v["srs.boundary_layer"], R.INF)
+    a.reach.k1 = k1
+    return a
 
 
 # ====================================================================== ADRC
@@ -912,7 +1045,8 @@ class PyPIDController(PyController):
         super().__init__(cfg)
         v = cfg.values
         T = self.major_period_s
-        self.td = _TDff(v["td.r_rad_s2"], T, v["td.h0_s"])
+        self.td = _make_td(v, T)
+        self.on_trajectory = v["pid.reference"] == "trajectory"
         self.pst = [R.PID(v["pid.kp_ma_rad"] * 1e-3, v["pid.ki_ma_rad_s"] * 1e-3, v["pid.kd_ma_s_rad"] * 1e-3,
                           v["pid.tau_d_s"], v["pid.kaw_1_s"], T, -self.i_max, self.i_max) for _ in range(3)]
         self.held = [0.0] * 3
@@ -931,7 +1065,11 @@ class PyPIDController(PyController):
         d = self.diag
         if self.k_sub % self._substeps == self.srs_substep or not self.have:
             pos, vel, acc = self.ref_at(d.t_s)
-            self.td.step(pos, vel, acc, d.xd, d.xd_dot, d.xd_ddot)
+            if self.on_trajectory:
+                for j in range(3):
+                    d.xd[j], d.xd_dot[j], d.xd_ddot[j] = pos[j], vel[j], acc[j]
+            else:
+                self.td.step(pos, vel, acc, d.xd, d.xd_dot, d.xd_ddot)
             for j in range(3):
                 self.pst[j].step(d.xd[j], m.pos[j])
                 self.held[j] = self.pst[j].u

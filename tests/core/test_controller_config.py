@@ -85,7 +85,7 @@ def test_integral_float_exponent_is_accepted(tmp_path):
     ("srs", "alpha0", "0.0", "> 0 and < 1"),
     ("srs", "k1", "-0.5", ">= 0"),
     ("srs", "beta_s", "0.0", "> 0"),
-    ("limits", "valve_current_max_a", "2.0", "> 0 and <= 1"),
+    ("limits", "valve_current_max_a", "200.0", "> 0 and <= 100"),
     ("limits", "torque_capacity_fraction", "0.01", ">= 0.05 and <= 1"),
     ("schedule", "substeps", "0", ">= 1 and <= 100"),
     ("fhs", "velocity_feedforward_weight", "1.5", ">= 0 and <= 1"),

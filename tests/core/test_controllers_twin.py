@@ -152,6 +152,17 @@ CASES = {
     "adrc": ("adrc", {}, {}),
     "adrc-encoder-missing": ("adrc", {}, {"encoder_every": 30}),
     "pid": ("pid", {}, {}),
+    # the paper's forms of the blocks (switches of the shipped controllers), on the arm
+    "cc-paper-td-beso": ("cc", {"td.form": "paper", "beso.form": "paper", "beso.measured_torque_weight": [0.0] * 3,
+                                "beso.gamma_max": [0.6, 0.6, 0.6], "srs.rigid_feedforward": False}, {}),
+    "cc-paper-beso-encoder-missing": ("cc", {"beso.form": "paper", "beso.measured_torque_weight": [0.0] * 3},
+                                      {"encoder_every": 30}),
+    "cc-paper-sfs-fhs": ("cc", {"sfs.enabled": True, "sfs.form": "paper", "sfs.mode_gain": [1.0, 1.0],
+                                "fhs.integral": False, "fhs.disturbance_feedforward": False,
+                                "fhs.torque_unit": "newton_metre"}, {}),
+    "cc-paper-sfs-one-mode": ("cc", {"sfs.enabled": True, "sfs.form": "paper", "sfs.mode_gain": [1.0, 0.0]}, {}),
+    "adrc-paper-beso": ("adrc", {"beso.form": "paper", "beso.measured_torque_weight": [0.0] * 3}, {}),
+    "pid-paper": ("pid", {"td.form": "paper", "pid.reference": "trajectory"}, {}),
 }
 
 
@@ -180,6 +191,66 @@ def test_closed_loop_twin(case):
     assert dcomp.keys() == dpy.keys()
     for k in dcomp:
         _assert_close(k, dcomp[k], dpy[k])
+
+
+class _Tandem:
+    """The compiled controller in the loop, its twin fed the very same measurements."""
+
+    def __init__(self, comp, py):
+        self.comp, self.py = comp, py
+        self.rows = []
+
+    def set_reference(self, table, dt):
+        self.comp.set_reference(table, dt)
+        self.py.set_reference(table, dt)
+
+    def activate(self, meas, k0=0):
+        self.comp.activate(meas, k0)
+        self.py.activate(meas, k0)
+
+    def step_arrays(self, pos, pa, pb, strain, fresh, out, vel=None):
+        status = self.comp.step_arrays(pos, pa, pb, strain, fresh, out, vel)
+        shadow = np.zeros(3)
+        shadow_status = self.py.step_arrays(pos, pa, pb, strain, fresh, shadow, vel)
+        dc, dp = np.zeros(C.DIAG_SIZE), np.zeros(C.DIAG_SIZE)
+        self.comp.diag_into(dc)
+        self.py.diag_into(dp)
+        self.rows.append((status, shadow_status, out.copy(), shadow, dc, dp))
+        return status
+
+    def diag_into(self, buf):
+        self.comp.diag_into(buf)
+
+
+@pytest.mark.parametrize("name,overrides", [
+    ("cc", {"td.r_rad_s2": [50.0, 50.0, 50.0]}),     # a TD that moves: the laws are exercised
+    ("pid", {}),
+])
+def test_paper_scheme_on_the_paper_plant_twin(name, overrides):
+    """--config paper on --plant paper (eq. 15 nominal model, N m FHS, SFS of eqs. 56-57,
+    eq. 40 on the measured velocity) through the ideal loop: the twin agrees."""
+    from hil.ideal_loop import run_direct_ideal
+    from hil.plant.params import load_plant_params
+    from hil.scenarios import get_scenario
+
+    cfg = load_controller_config("paper", overrides)
+    tandems = []
+
+    def factory(n, c):
+        tandems.append(_Tandem(C.make_controller(n, c), P.make_py_controller(n, c)))
+        return tandems[-1]
+
+    # 1.02 s: the run's summary takes its settled metrics from t = 1 s
+    run_direct_ideal(name, get_scenario("paper-nominal-rest"), load_plant_params("paper"), cfg, duration_s=1.02,
+                     controller_factory=factory)
+    rows = tandems[0].rows
+    status, shadow_status, cur, shadow, dc, dp = (np.array(x) for x in zip(*rows))
+    np.testing.assert_array_equal(status, shadow_status)
+    _assert_close("current", cur, shadow)
+    assert np.max(np.abs(cur)) > 1e-2                      # amperes of flow current
+    for key in KEY_DIAG:
+        s = C.diag_slices()[key]
+        _assert_close(key, dc[:, s], dp[:, s])
 
 
 def test_make_py_controller_names(cfg):
