@@ -8,6 +8,7 @@ from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.config.schema import parse_set_option
 from hdfra_rt.errors import ConfigError, UserError
 
+from .plant.paper_params import PAPER_PLANT_SCHEMA
 from .plant.params import PLANT_SCHEMA, load_plant_params, resolve_key
 
 
@@ -18,8 +19,11 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--channel", default=None, help="bus channel (virtual: any name; socketcan: vcan0, can0)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: the plant advances one substep per SYNC; realtime: wall clock")
-    p.add_argument("--config", metavar="FILE", help="controller configuration TOML (default: packaged)")
-    p.add_argument("--plant", metavar="FILE", help="plant parameter TOML (default: packaged Table 3)")
+    p.add_argument("--config", metavar="FILE",
+                   help="controller configuration TOML, or 'paper' (the paper's scheme as printed) (default: packaged)")
+    p.add_argument("--plant", metavar="FILE",
+                   help="plant parameter TOML, or 'paper' (the paper's own model, eq. 15; direct only) "
+                        "(default: packaged Table 3)")
     p.add_argument("--set", dest="set_", metavar="KEY=VALUE", action="append", default=[],
                    help="override a parameter: plant.<key> (e.g. plant.bulk_modulus=4.9e8) or "
                         "controller.<key> (e.g. controller.srs.k1=0.4); repeatable")
@@ -41,7 +45,7 @@ def split_overrides(items: list[str]) -> tuple[dict, dict]:
             ctrl[key] = value
         else:
             # a bare key: find which schema knows it
-            if resolve_key(key) in PLANT_SCHEMA.by_key:
+            if resolve_key(key) in PLANT_SCHEMA.by_key or resolve_key(key) in PAPER_PLANT_SCHEMA.by_key:
                 plant[key] = value
             else:
                 ctrl[key] = value

@@ -66,7 +66,7 @@ PAPER_PLANT_SCHEMA = Schema(
         _nonneg("hydraulics.load_pressure_pa", 5e6, "Pa", "P_3, nominal load pressure in sigma_1"),
         _pos("hydraulics.oil_density_kg_m3", 870.0, "kg/m^3", "rho (printed as varpi)"),
         _pos("hydraulics.valve_gain_m_per_a", 0.08, "m/A", "G_e = 8 cm/A"),
-        Field("integrator.step_s", "float", 5e-6, "s", "fixed RK4 step", lo=1e-7, hi=1e-3),
+        Field("integrator.step_s", "float", 2.5e-6, "s", "fixed RK4 step", lo=1e-7, hi=1e-3),
     ],
     rules=[
         ("hydraulics.load_pressure_pa",
