@@ -28,19 +28,31 @@ def add_plant_options(p: argparse.ArgumentParser) -> None:
                    help="override one plant parameter, e.g. plant.payload_mass=0 or integrator.step_s=1e-4 (repeatable)")
 
 
-def load_params(args: argparse.Namespace):
-    """PlantParams from --plant/--set; every problem is a one-line ConfigError."""
+def load_params(args: argparse.Namespace, allow_paper: bool = False):
+    """PlantParams from --plant/--set; every problem is a one-line ConfigError. The paper's
+    plant (eq. 15, no valves or chambers) only where the command can use it."""
     from hdfra_rt.config.schema import parse_set_option
+    from hdfra_rt.errors import UserError
     from hil.plant.params import load_plant_params
 
     overrides = dict(parse_set_option(s) for s in args.set_)
-    return load_plant_params(args.plant, overrides or None)
+    params = load_plant_params(args.plant, overrides or None)
+    if getattr(params, "kind", "physical") == "paper" and not allow_paper:
+        raise UserError("--plant paper: this command needs the physical plant's valves and chambers; the paper's "
+                        "model runs with `run` / `table5` over --transport direct and with `model-info`")
+    return params
 
 
 def run(args: argparse.Namespace) -> int:
-    params = load_params(args)
-    from hil.plant.info import format_text, model_info
+    params = load_params(args, allow_paper=True)
+    from hil.plant.info import format_paper_text, format_text, model_info, paper_model_info
 
+    if getattr(params, "kind", "physical") == "paper":
+        info = paper_model_info(params)
+        if args.json != "-":
+            print(format_paper_text(info))
+        write_json(args.json, info)
+        return 0
     info = model_info(params)
     if args.json != "-":
         print(format_text(info))

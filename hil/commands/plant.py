@@ -63,6 +63,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--duration must be > 0")
     overrides = dict(parse_set_option(s) for s in args.set_)
     params = load_plant_params(args.plant, overrides or None)
+    if getattr(params, "kind", "physical") == "paper":
+        raise UserError("--plant paper cannot be a bus plant: eq. 15's currents are below the DBC's 10 uA "
+                        "setpoint resolution (run it with --transport direct)")
     scenario = get_scenario(args.scenario, args.seed)
     sim = PlantSimulator(args.bus, params, scenario, args.mode, args.seed,
                          major_period_s=args.major_period_ms / 1000.0, substeps=args.substeps,

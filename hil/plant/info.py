@@ -385,3 +385,51 @@ def format_text(info: dict[str, Any]) -> str:
         f" {ig['steps_per_fastest_period']:.0f} steps per period of the fastest mode",
     ]
     return "\n".join(lines)
+
+
+# --- the paper's plant (eq. 15) ---------------------------------------------------------
+def paper_model_info(params) -> dict[str, Any]:
+    """The figures of the paper's plant (`--plant paper`): eq. 15's coefficients, the oil
+    columns it makes (sqrt(B / D_jj), damping A / 2 omega), the velocity-source gain C / B,
+    the bending modes, and the integrator step against the fastest column (docs/model.md)."""
+    from .model import paper_rest_state
+    from .paper_integrator import PaperPlant
+
+    plant = PaperPlant(params)
+    c = params.eq15()
+    out: dict[str, Any] = {"plant_file": params.source, "hydraulic_model": "eq15", "eq15": c,
+                           "sigma1_m2_s": params.sigma1(), "velocity_gain_rad_s_per_a": c["C"] / c["B"],
+                           "hold_current_a_per_nm": c["A"] / c["C"], "modes_hz": locked_modes_hz(params, plant=plant).tolist()}
+    for name, pose in (("home", (0.0, 0.0, 0.0)), ("second_pose", SECOND_POSE)):
+        rest = paper_rest_state(params, pose, plant)
+        d = np.diag(plant.mass_matrix(rest.y[:5]))[:3]
+        w = np.sqrt(c["B"] / d)
+        out[f"oil_column_{name}"] = {"inertia_kgm2": d.tolist(), "hz": (w / TWO_PI).tolist(),
+                                     "damping_ratio": (c["A"] / (2.0 * w)).tolist()}
+    w_max = TWO_PI * max(out["oil_column_home"]["hz"])
+    out["second_pose_rad"] = list(SECOND_POSE)
+    out["integrator_step_s"] = plant.h
+    out["integrator"] = {"method": "classical RK4, fixed step", "h_omega_max": plant.h * w_max,
+                         "rk4_damping_per_step": (plant.h * w_max) ** 6 / 144.0,
+                         "physical_damping_per_step": c["A"] / 2.0 * plant.h}
+    return out
+
+
+def format_paper_text(info: dict[str, Any]) -> str:
+    f3 = lambda xs, fmt="{:11.4g}": "".join(fmt.format(x) for x in xs)  # noqa: E731
+    c, ig = info["eq15"], info["integrator"]
+    lines = [f"plant: {info['plant_file']} (the paper's eq. 15 on every joint)",
+             f"  A = {c['A']:.4g} 1/s, B = {c['B']:.4g} N m/rad, C = {c['C']:.4g} N m/(A s), "
+             f"sigma_1 = {info['sigma1_m2_s']:.4g} m^2/s",
+             f"  velocity source below the oil columns: gamma' = (C I - A u)/B, {info['velocity_gain_rad_s_per_a']:.3f} "
+             f"rad/s per A; holding a torque takes A u / C = {info['hold_current_a_per_nm']:.3g} A per N m",
+             "oil columns sqrt(B/D_jj)            joint 1    joint 2    joint 3"]
+    for name, label in (("oil_column_home", "home"), ("oil_column_second_pose", f"gamma={info['second_pose_rad']}")):
+        col = info[name]
+        lines += [f"  D_jj at {label} [kg m^2]".ljust(36) + f3(col["inertia_kgm2"]),
+                  f"  f at {label} [Hz]".ljust(36) + f3(col["hz"]),
+                  f"  damping ratio A/(2 w)".ljust(36) + f3(col["damping_ratio"])]
+    lines += [f"bending modes, joints locked [Hz]: {info['modes_hz'][0]:.2f} / {info['modes_hz'][1]:.2f} (undamped)",
+              f"integrator: {ig['method']}, step {info['integrator_step_s']:g} s, h w_max = {ig['h_omega_max']:.3f}; "
+              f"RK4 damping per step {ig['rk4_damping_per_step']:.2g} against the physical {ig['physical_damping_per_step']:.2g}"]
+    return "\n".join(lines)

@@ -23,7 +23,7 @@ import numpy as np
 from hdfra_rt.config.schema import Field, Schema, load_toml
 from hdfra_rt.errors import ConfigError
 
-from .params import ALIASES, PLANT_SCHEMA
+from .params import ALIASES, PLANT_SCHEMA, PlantParams
 
 PAPER_PLANT_FILE = Path(__file__).with_name("paper_plant.toml")
 HYDRAULIC_MODEL = "eq15"
@@ -90,16 +90,9 @@ class PaperPlantParams:
     def __getitem__(self, key: str) -> Any:
         return self.values[key]
 
-    def arm_vector(self) -> np.ndarray:
-        from hdfra_rt.config.controller import arm_parameter_vector
-
-        return arm_parameter_vector(self.values, "arm.")
-
-    def modal_damping(self) -> np.ndarray:
-        a = self.arm_vector()
-        m = np.array([a[17], a[19]])
-        k = np.array([a[22], a[23]])
-        return 2.0 * self["arm.modal_damping_ratio"] * np.sqrt(k * m)
+    # the same arm keys, so the same mechanics as the physical plant's
+    arm_vector = PlantParams.arm_vector
+    modal_damping = PlantParams.modal_damping
 
     def sigma1(self) -> float:
         """Valve flow gain per metre of spool (m^2/s): the orifice equation at the

@@ -87,3 +87,19 @@ def test_diagnosis_finds_the_printed_td_first():
     assert first["fails"] and first["factor"] > 10
     # the printed TD's own error is what its replacement removes
     assert max(first["td_error_rms_before_rad"]) > 10 * max(first["td_error_rms_after_rad"])
+
+
+def test_model_info_describes_the_papers_oil_columns(tmp_path):
+    path = tmp_path / "mi.json"
+    assert main(["model-info", "--plant", "paper", "--json", str(path)]) == 0
+    info = json.loads(path.read_text())
+    assert info["hydraulic_model"] == "eq15"
+    # joint 1's column over the 3.56 kg m^2 yaw inertia at home rings at ~20 kHz, barely damped
+    assert 1.9e4 < info["oil_column_home"]["hz"][0] < 2.1e4
+    assert info["oil_column_home"]["damping_ratio"][0] < 1e-5
+    assert abs(info["velocity_gain_rad_s_per_a"] - 0.868) < 1e-3
+
+
+def test_the_bus_plant_process_refuses_the_paper_plant(capsys):
+    assert main(["plant", "--plant", "paper", "--bus", "virtual:x", "--mode", "lockstep"]) == 2
+    assert "cannot be a bus plant" in capsys.readouterr().err
