@@ -41,6 +41,9 @@ ELEMENTS = (
     Element("td_form", "TD of eq. 35 on the reference position alone (a plain fhan on a moving target)",
             "fhan on the reference's own error with the analytic v', v'' fed forward (the shipped TD form)",
             {"td.form": "feedforward"}, ("cc", "adrc")),
+    Element("td_filter", "fhan's filter factor h0 = T = 10 ms (eq. 36): fhan switches branch every few "
+            "samples and its acceleration, the law's feed-forward, chatters with it",
+            "h0 = 0.1 s (the shipped filter factor)", {"td.h0_s": 0.1}, ("cc", "adrc")),
     Element("aftsm_gains", "AFTSM gains of Table 4: beta = 5, k1 = 0.01, k2 = 0.02, k3 = 0.05, sgn(s), "
             "no linear reaching term (eqs. 41-47)",
             "the shipped SRS gains: beta = 1/15, k1 = 1.3, tanh boundary 1e-4, k_lin = 350 1/s^2",
@@ -97,7 +100,9 @@ def diagnose(plant_params, duration_s=None, base: str = "paper", progress=None) 
 
 def verdict(rows: list[dict]) -> list[dict]:
     """Each replaced element: the error of the controllers it touches before and after
-    (paper-RMSE, max over joints); it fails where its replacement divides that by >= 2."""
+    (paper-RMSE, max over joints). It fails where its replacement divides that by >= 2;
+    "worse" where the replacement alone multiplies it by >= 2 (the element then hid a
+    failure of a later one), "neutral" otherwise."""
     out = []
     for prev, row in zip(rows, rows[1:]):
         for ctl, after in row["runs"].items():
@@ -105,7 +110,8 @@ def verdict(rows: list[dict]) -> list[dict]:
             b, a = max(before["mae_rad"]), max(after["mae_rad"])
             item = {"element": row["step"], "controller": ctl, "printed": row["printed"], "repair": row["repair"],
                     "paper_rmse_before_rad": before["mae_rad"], "paper_rmse_after_rad": after["mae_rad"],
-                    "factor": b / a if a > 0 else float("inf"), "fails": bool(b >= 2.0 * a)}
+                    "factor": b / a if a > 0 else float("inf"), "fails": bool(b >= 2.0 * a),
+                    "effect": "fails" if b >= 2.0 * a else ("worse" if a >= 2.0 * b else "neutral")}
             if ctl == "cc":
                 item["td_error_rms_before_rad"] = before["td_error_rms_rad"]
                 item["law_error_rms_before_rad"] = before["law_error_rms_rad"]
@@ -121,7 +127,7 @@ def format_diagnosis(diag: dict) -> str:
 
     lines = [f"Which element fails (cumulative replacements, {diag['scenario']}, paper-RMSE per joint, rad):"]
     for v in diag["verdict"]:
-        tag = "FAILS" if v["fails"] else "ok   "
+        tag = {"fails": "FAILS", "worse": "worse", "neutral": "-    "}[v["effect"]]
         line = (f"  [{tag}] {v['element']:<15}{v['controller']:<5} {f3(v['paper_rmse_before_rad'])} -> "
                 f"{f3(v['paper_rmse_after_rad'])} (x{v['factor']:.3g})")
         if "td_error_rms_before_rad" in v:
