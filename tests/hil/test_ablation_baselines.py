@@ -33,7 +33,7 @@ def test_ablation_rows_against_the_shipped_reference(tmp_path):
 
 def test_every_issue_element_has_a_row():
     names = {r.name for r in ablation.ROWS}
-    assert {"k_lin_off", "measured_torque_off", "dual_bandwidth_off", "reaching_law_off", "sfs_damping_on",
+    assert {"k_lin_off", "measured_torque_off", "dual_bandwidth_off", "reaching_law_off", "sfs_off",
             "sfs_paper_mode1", "smo_feedforward_off", "td_paper", "ismc_integral_off"} <= names
 
 
