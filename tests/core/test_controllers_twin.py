@@ -259,3 +259,26 @@ def test_make_py_controller_names(cfg):
     assert isinstance(P.make_py_controller("pid", cfg), P.PyPIDController)
     with pytest.raises(ValueError, match="unknown controller"):
         P.make_py_controller("lqr", cfg)
+
+
+def test_paper_td_inside_the_controller_is_the_td_block():
+    """td.form = paper: the CC's reference is the compiled TD block of eqs. 35-37 run on the
+    reference position alone at the major cycle (golden: the block, not the twin)."""
+    from hdfra_rt.core import blocks
+
+    cfg = load_controller_config(overrides={"td.form": "paper", "td.r_rad_s2": [20.0, 8.0, 8.0]})
+    rec = record_closed_loop(C.make_controller("cc", cfg), cfg, duration_s=0.3)
+    sl = C.diag_slices()
+    tds = [blocks.TD(r, cfg.major_period_s, cfg["td.h0_s"]) for r in cfg["td.r_rad_s2"]]
+    for j, td in enumerate(tds):
+        td.seed(rec["meas0"]["joint_pos_rad"][j], 0.0)
+    table = rec["table"]                        # row k: the reference at substep k
+    srs = [0] + [k for k in range(1, len(rec["t"])) if k % cfg.substeps == 1]
+    for k in srs:
+        x1 = [td.x1 for td in tds]
+        x2 = [td.x2 for td in tds]
+        for j, td in enumerate(tds):
+            td.step(table[k, j, 0])
+        np.testing.assert_array_equal(rec["diag"][k, sl["xd"]], x1)
+        np.testing.assert_array_equal(rec["diag"][k, sl["xd_dot"]], x2)
+        np.testing.assert_array_equal(rec["diag"][k, sl["xd_ddot"]], [td.fh for td in tds])
