@@ -83,6 +83,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--duration must be > 0")
     overrides = dict(parse_set_option(s) for s in args.set_)
     params = load_plant_params(args.plant, overrides or None)
+    if getattr(params, "kind", "physical") == "paper":
+        raise UserError("--plant paper cannot be a bus plant: eq. 15's currents are below the DBC's 10 uA "
+                        "setpoint resolution (run it with --transport direct)")
     scenario = get_scenario(args.scenario, args.seed)
     bus_settings = load_controller_config(args.config).bus
     profile = bus_settings.profile(load_profile(args.bus_profile).name if args.bus_profile else None)

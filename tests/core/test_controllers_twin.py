@@ -152,6 +152,17 @@ CASES = {
     "adrc": ("adrc", {}, {}),
     "adrc-encoder-missing": ("adrc", {}, {"encoder_every": 30}),
     "pid": ("pid", {}, {}),
+    # the paper's forms of the blocks (switches of the shipped controllers), on the arm
+    "cc-paper-td-beso": ("cc", {"td.form": "paper", "beso.form": "paper", "beso.measured_torque_weight": [0.0] * 3,
+                                "beso.gamma_max": [0.6, 0.6, 0.6], "srs.rigid_feedforward": False}, {}),
+    "cc-paper-beso-encoder-missing": ("cc", {"beso.form": "paper", "beso.measured_torque_weight": [0.0] * 3},
+                                      {"encoder_every": 30}),
+    "cc-paper-sfs-fhs": ("cc", {"sfs.enabled": True, "sfs.form": "paper", "sfs.mode_gain": [1.0, 1.0],
+                                "fhs.integral": False, "fhs.disturbance_feedforward": False,
+                                "fhs.torque_unit": "newton_metre"}, {}),
+    "cc-paper-sfs-one-mode": ("cc", {"sfs.enabled": True, "sfs.form": "paper", "sfs.mode_gain": [1.0, 0.0]}, {}),
+    "adrc-paper-beso": ("adrc", {"beso.form": "paper", "beso.measured_torque_weight": [0.0] * 3}, {}),
+    "pid-paper": ("pid", {"td.form": "paper", "pid.reference": "trajectory"}, {}),
 }
 
 
@@ -182,9 +193,92 @@ def test_closed_loop_twin(case):
         _assert_close(k, dcomp[k], dpy[k])
 
 
+class _Tandem:
+    """The compiled controller in the loop, its twin fed the very same measurements."""
+
+    def __init__(self, comp, py):
+        self.comp, self.py = comp, py
+        self.rows = []
+
+    def set_reference(self, table, dt):
+        self.comp.set_reference(table, dt)
+        self.py.set_reference(table, dt)
+
+    def activate(self, meas, k0=0):
+        self.comp.activate(meas, k0)
+        self.py.activate(meas, k0)
+
+    def step_arrays(self, pos, pa, pb, strain, fresh, out, vel=None):
+        status = self.comp.step_arrays(pos, pa, pb, strain, fresh, out, vel)
+        shadow = np.zeros(3)
+        shadow_status = self.py.step_arrays(pos, pa, pb, strain, fresh, shadow, vel)
+        dc, dp = np.zeros(C.DIAG_SIZE), np.zeros(C.DIAG_SIZE)
+        self.comp.diag_into(dc)
+        self.py.diag_into(dp)
+        self.rows.append((status, shadow_status, out.copy(), shadow, dc, dp))
+        return status
+
+    def diag_into(self, buf):
+        self.comp.diag_into(buf)
+
+
+@pytest.mark.parametrize("name,overrides", [
+    ("cc", {"td.r_rad_s2": [50.0, 50.0, 50.0]}),     # a TD that moves: the laws are exercised
+    ("pid", {}),
+])
+def test_paper_scheme_on_the_paper_plant_twin(name, overrides):
+    """--config paper on --plant paper (eq. 15 nominal model, N m FHS, SFS of eqs. 56-57,
+    eq. 40 on the measured velocity) through the ideal loop: the twin agrees."""
+    from hil.ideal_loop import run_direct_ideal
+    from hil.plant.params import load_plant_params
+    from hil.scenarios import get_scenario
+
+    cfg = load_controller_config("paper", overrides)
+    tandems = []
+
+    def factory(n, c):
+        tandems.append(_Tandem(C.make_controller(n, c), P.make_py_controller(n, c)))
+        return tandems[-1]
+
+    # 1.02 s: the run's summary takes its settled metrics from t = 1 s
+    run_direct_ideal(name, get_scenario("paper-nominal-rest"), load_plant_params("paper"), cfg, duration_s=1.02,
+                     controller_factory=factory)
+    rows = tandems[0].rows
+    status, shadow_status, cur, shadow, dc, dp = (np.array(x) for x in zip(*rows))
+    np.testing.assert_array_equal(status, shadow_status)
+    _assert_close("current", cur, shadow)
+    assert np.max(np.abs(cur)) > 1e-2                      # amperes of flow current
+    for key in KEY_DIAG:
+        s = C.diag_slices()[key]
+        _assert_close(key, dc[:, s], dp[:, s])
+
+
 def test_make_py_controller_names(cfg):
     assert isinstance(P.make_py_controller("cc", cfg), P.PyCompositeController)
     assert isinstance(P.make_py_controller("adrc", cfg), P.PyADRCController)
     assert isinstance(P.make_py_controller("pid", cfg), P.PyPIDController)
     with pytest.raises(ValueError, match="unknown controller"):
         P.make_py_controller("lqr", cfg)
+
+
+def test_paper_td_inside_the_controller_is_the_td_block():
+    """td.form = paper: the CC's reference is the compiled TD block of eqs. 35-37 run on the
+    reference position alone at the major cycle (golden: the block, not the twin)."""
+    from hdfra_rt.core import blocks
+
+    cfg = load_controller_config(overrides={"td.form": "paper", "td.r_rad_s2": [20.0, 8.0, 8.0]})
+    rec = record_closed_loop(C.make_controller("cc", cfg), cfg, duration_s=0.3)
+    sl = C.diag_slices()
+    tds = [blocks.TD(r, cfg.major_period_s, cfg["td.h0_s"]) for r in cfg["td.r_rad_s2"]]
+    for j, td in enumerate(tds):
+        td.seed(rec["meas0"]["joint_pos_rad"][j], 0.0)
+    table = rec["table"]                        # row k: the reference at substep k
+    srs = [0] + [k for k in range(1, len(rec["t"])) if k % cfg.substeps == 1]
+    for k in srs:
+        x1 = [td.x1 for td in tds]
+        x2 = [td.x2 for td in tds]
+        for j, td in enumerate(tds):
+            td.step(table[k, j, 0])
+        np.testing.assert_array_equal(rec["diag"][k, sl["xd"]], x1)
+        np.testing.assert_array_equal(rec["diag"][k, sl["xd_dot"]], x2)
+        np.testing.assert_array_equal(rec["diag"][k, sl["xd_ddot"]], [td.fh for td in tds])
