@@ -15,6 +15,11 @@ Figures (microseconds), each as min / avg / p50 / p99 / p99.9 / max:
 
 plus overruns (count, skipped periods, where: major.substep, and their breakdown),
 frame counts, lost records, and a latency histogram (text; PNG with plot()).
+
+Records whose checksum fails (timing log format 2) never reach these figures: the
+reader leaves them out, and the report names them (``corrupt_records``: count and the
+runs of records with their seq numbers and byte ranges). Missing records (seq gaps the
+ring lost) are counted apart from corrupt ones.
 """
 from __future__ import annotations
 
@@ -65,6 +70,8 @@ def analyze(header: dict, rec: np.ndarray) -> dict:
     spin = int(sched.get("spin_ns", 0) or 0)
     substeps = int(sched.get("substeps", 1) or 1)
     footer = header.get("footer")
+    integrity = header.get("integrity") or {}
+    corrupt = int(integrity.get("corrupt_records", 0))
     n = len(rec)
     out: dict[str, Any] = {
         "records": n,
@@ -77,6 +84,9 @@ def analyze(header: dict, rec: np.ndarray) -> dict:
         "spin_us": spin / 1e3,
         "substeps": substeps,
         "truncated_bytes": header.get("truncated_bytes", 0),
+        "checksums": integrity.get("checksums"),
+        "footer_state": integrity.get("footer"),
+        "corrupt_records": {"count": corrupt, "ranges": integrity.get("corrupt_ranges", [])},
     }
     if n == 0:
         out.update({k: stats(np.zeros(0)) for k in
@@ -84,7 +94,7 @@ def analyze(header: dict, rec: np.ndarray) -> dict:
                      "period_jitter_us")})
         out["overruns"] = {"count": 0, "skipped_periods": 0, "by_substep": [0] * substeps, "events": []}
         out["frames"] = {"sent": 0, "received": 0, "rejected": 0}
-        out["missing_records"] = 0
+        out["missing_records"] = max(0, int((footer or {}).get("records") or 0) - corrupt)
         out["duration_s"] = 0.0
         out["histogram"] = histogram(np.zeros(0))
         return out
@@ -94,16 +104,18 @@ def analyze(header: dict, rec: np.ndarray) -> dict:
     t_end = rec["t_end_ns"].astype(np.int64)
     t_drain = rec["t_drained_ns"].astype(np.int64)
     wake = (t_wake - t_sched) / 1e3
-    # the timer was armed only if the previous cycle ended before deadline - spin
+    seq = rec["seq"].astype(np.int64)
+    # the timer was armed only if the previous cycle ended before deadline - spin (known
+    # only when the previous record is there: not after a lost or corrupt one)
     armed = np.ones(n, dtype=bool)
-    armed[1:] = t_end[:-1] < (t_sched[1:] - spin)
+    armed[1:] = (np.diff(seq) == 1) & (t_end[:-1] < (t_sched[1:] - spin))
     timer = (rec["timer_wake_rel_ns"].astype(np.int64) + spin) / 1e3
     has_drain = t_drain > 0
     drain = (t_drain[has_drain] - t_wake[has_drain]) / 1e3
     compute = (t_done - np.where(has_drain, t_drain, t_wake)) / 1e3
     busy = (t_end - t_wake) / 1e3
     cyc = rec["cycle"].astype(np.int64)
-    consecutive = np.diff(cyc) == 1
+    consecutive = (np.diff(cyc) == 1) & (np.diff(seq) == 1)
     jitter = (np.diff(t_wake) - period)[consecutive] / 1e3
     start_ns = header.get("start_ns")
     if start_ns is None:
@@ -139,6 +151,7 @@ def analyze(header: dict, rec: np.ndarray) -> dict:
         })
     out["overruns"] = {
         "count": int(ov.size),
+        "loop_count": (footer or {}).get("overruns"),
         "skipped_periods": int(rec["skipped"].astype(np.int64).sum()),
         "by_substep": [int(c) for c in by_sub],
         "events": events,
@@ -150,10 +163,11 @@ def analyze(header: dict, rec: np.ndarray) -> dict:
         "rejected": int(rec["frames_rejected"].astype(np.int64).sum()),
         "max_received_per_substep": int(rec["frames_received"].max()),
     }
-    seq = rec["seq"].astype(np.int64)
-    missing = int(np.sum(np.diff(seq) - 1)) if n > 1 else 0
+    # seq gaps hold the records the ring lost and the corrupt ones; count them apart
+    gaps = int(np.sum(np.diff(seq) - 1)) if n > 1 else 0
+    missing = max(0, gaps - corrupt)
     if footer and footer.get("records") is not None:
-        missing = max(missing, int(footer["records"]) - n)
+        missing = max(missing, int(footer["records"]) - n - corrupt)
     out["missing_records"] = missing
     out["first_seq"] = int(seq[0])
     out["last_seq"] = int(seq[-1])
@@ -196,13 +210,16 @@ def format_text(header: dict, a: dict, path: str = "") -> str:
     if ver:
         lines.append("  versions : " + ", ".join(f"{k} {v}" for k, v in ver.items())
                      + (f", git {header['git']}" if header.get("git") else ""))
+    cr = a.get("corrupt_records") or {"count": 0, "ranges": []}
     lines.append(f"  records  : {a['records']} ({a.get('duration_s', 0):.3f} s), missing {a['missing_records']}, "
+                 f"corrupt {cr['count']}, "
                  f"{'complete' if a['complete'] else 'NOT closed (killed?)'}"
                  + (f", stop: {a['stop_reason']}" if a.get("stop_reason") else "")
                  + (f" ({a['signal']})" if a.get("signal") else "")
                  + (f", safe stop: {a['safe_stop']}" if a.get("safe_stop") else ""))
     if a.get("error"):
         lines.append(f"  error    : {a['error']}")
+    lines.extend(corrupt_lines(a))
     lines.append("")
     lines.append(f"  {'[us]':<16}{'min':>10}{'avg':>10}{'p50':>10}{'p99':>10}{'p99.9':>10}{'max':>10}")
     rows = [("wake latency", "wake_latency_us"), ("timer latency", "timer_latency_us"),
@@ -217,7 +234,9 @@ def format_text(header: dict, a: dict, path: str = "") -> str:
     lines.append("")
     ov = a["overruns"]
     lines.append(f"  overruns : {ov['count']} (skipped periods {ov['skipped_periods']})"
-                 + (f", by substep {ov['by_substep']}" if ov["count"] else ""))
+                 + (f", by substep {ov['by_substep']}" if ov["count"] else "")
+                 + (f"; the loop counted {ov['loop_count']} (footer), corrupt records excluded"
+                    if cr["count"] and ov.get("loop_count") is not None else ""))
     if ov["events"]:
         lines.append(f"    {'seq':>8} {'major.sub':>10} {'t [s]':>10} {'late':>9} {'skip':>5} "
                      f"{'wake':>8} {'drain':>8} {'compute':>8} {'send':>8}  [us]")
@@ -237,6 +256,26 @@ def format_text(header: dict, a: dict, path: str = "") -> str:
         lines.append("  timer latency histogram [us] (clock_nanosleep vs its target):")
         lines.extend(_hist_lines(a["timer_histogram"]))
     return "\n".join(lines)
+
+
+def corrupt_lines(a: dict, limit: int = 20) -> list[str]:
+    """The corrupt records, one line per run: what a reader must not trust."""
+    cr = a.get("corrupt_records") or {"count": 0, "ranges": []}
+    if not cr["count"]:
+        if a.get("footer_state") == "corrupt":
+            return ["  CORRUPT  : the footer (checksum mismatch): stop reason and loop counters unknown"]
+        return []
+    out = [f"  CORRUPT  : {cr['count']} record(s) fail their checksum and are left out of every figure below:"]
+    for r in cr["ranges"][:limit]:
+        seq = (f"seq {r['seq_first']}..{r['seq_last']}" + ("" if r.get("seq_exact") else " (estimated)")
+               if r.get("seq_first") is not None else "seq unknown")
+        out.append(f"    records {r['first_record']}..{r['last_record']} of the file ({r['records']}), {seq}, "
+                   f"bytes {r['bytes'][0]}..{r['bytes'][1]}")
+    if len(cr["ranges"]) > limit:
+        out.append(f"    ... {len(cr['ranges']) - limit} more runs (see --json)")
+    if a.get("footer_state") == "corrupt":
+        out.append("    and the footer (checksum mismatch)")
+    return out
 
 
 def _hist_lines(h: dict, width: int = 40) -> list[str]:

@@ -115,7 +115,7 @@ def test_header_is_aligned_and_documents_the_record(tmp_path):
     path = make_log(tmp_path, cycles=10)
     data = open(path, "rb").read()
     hlen = int.from_bytes(data[12:16], "little")
-    assert (16 + hlen) % 64 == 0
+    assert (24 + hlen) % 64 == 0      # format 2: a 24-byte preamble (magic, version, H, CRC, record size)
     header, _ = read_timing_log(path)
     assert header["record"]["itemsize"] == RECORD_DTYPE.itemsize
     assert [f[0] for f in header["record"]["fields"]] == list(RECORD_DTYPE.names)

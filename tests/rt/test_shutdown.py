@@ -190,8 +190,9 @@ def test_reader_tolerates_truncated_last_record(tmp_path):
     data = open(tmp_path / "t.htl", "rb").read()
     _, full = read_timing_log(str(tmp_path / "t.htl"))
     # chop the footer and half a record, as a kill in the middle of a write would
-    hlen = 16 + int.from_bytes(data[12:16], "little")
-    cut = data[: hlen + 57 * 80 + 33]
+    # (format 2: 24-byte preamble, 84-byte records with their checksum)
+    hlen = 24 + int.from_bytes(data[12:16], "little")
+    cut = data[: hlen + 57 * 84 + 33]
     (tmp_path / "cut.htl").write_bytes(cut)
     header, rec = read_timing_log(str(tmp_path / "cut.htl"))
     assert header["footer"] is None and header["truncated_bytes"] == 33
