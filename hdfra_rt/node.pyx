@@ -309,6 +309,7 @@ cdef class ControllerNode:
         sup.inp.substep = self.k % 240
         sup.inp.fresh_mask = self.meas.fresh_mask
         sup.inp.ctrl_status = status
+        self._safety_demand(sup)
         with nogil:
             state = sup.check(&self.meas, &self.cmd)
         if state == SAFETY_TRIPPED:
@@ -323,6 +324,19 @@ cdef class ControllerNode:
                 for name, values in sup.safe_frames():
                     if name in ("EStop", "ValveControlWords"):
                         self.send_named(name, values)
+
+    cdef void _safety_demand(self, Supervisor sup):
+        """The controller's position demand for the following-error rule: its TD output,
+        computed at the latest SRS substep (or at activation)."""
+        cdef long lag
+        if self.k_active < 0:
+            sup.set_demand(NULL, NULL, 0.0)
+            return
+        lag = (self.k - self.ctrl.sch.srs_substep) % self.substeps
+        if lag < 0:
+            lag += self.substeps
+        sup.set_demand(self.ctrl.diag.xd, self.ctrl.diag.xd_dot,
+                       max(self.k - lag, self.k_active) * self.substep_s)
 
     def _meas_dict(self):
         return {"joint_pos_rad": [self.meas.joint_pos_rad[j] for j in range(3)],

@@ -7,6 +7,7 @@ freezes it into its C parameter struct at construction.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -22,8 +23,8 @@ def _t(key, default, doc, lo=1e-4, hi=10.0):
     return Field(key, "float", default, "s", doc, lo=lo, hi=hi)
 
 
-def _v(key, default, unit, doc):
-    return Field(key, "floats", tuple(default), unit, doc, length=3)
+def _v(key, default, unit, doc, lo=None, hi=None):
+    return Field(key, "floats", tuple(default), unit, doc, lo=lo, hi=hi, length=3)
 
 
 FIELDS = [
@@ -40,9 +41,10 @@ FIELDS = [
     Field("loss.time_constant_s", "float", 1.0, "s", "decay of the miss counts", lo=0.01, hi=100.0),
     Field("loss.corroboration_misses", "float", 2.0, "1", "others' misses for lossy timeouts", lo=0.5, hi=1e6),
     Field("sync_window.substeps", "int", 2, "substeps", "latest accepted arrival after the SYNC", lo=0, hi=1000),
-    _v("limits.position_min_rad", (-1.3, -1.1, -0.8), "rad", "lower joint limits"),
-    _v("limits.position_max_rad", (1.3, 1.1, 0.8), "rad", "upper joint limits"),
-    _v("limits.velocity_max_rad_s", (6.0, 4.5, 5.0), "rad/s", "joint speed limits"),
+    # a joint range beyond one turn either way means no limit at all
+    _v("limits.position_min_rad", (-1.3, -1.1, -0.8), "rad", "lower joint limits", lo=-2 * math.pi, hi=2 * math.pi),
+    _v("limits.position_max_rad", (1.3, 1.1, 0.8), "rad", "upper joint limits", lo=-2 * math.pi, hi=2 * math.pi),
+    _v("limits.velocity_max_rad_s", (6.0, 4.5, 5.0), "rad/s", "joint speed limits", hi=100.0),
     Field("limits.pressure_max_pa", "float", 31.5e6, "Pa", "chamber pressure upper limit", lo=1e5, hi=1e8),
     Field("limits.pressure_min_pa", "float", 5e4, "Pa", "cavitation limit", lo=0.0, hi=1e7),
     Field("limits.pressure_min_persist_s", "float", 1.0, "s", "time below the cavitation limit that trips",
@@ -64,6 +66,11 @@ FIELDS = [
     Field("valves.require_active", "bool", True, "", "valves must report DEVICE_MODE_ACTIVE while armed"),
     Field("valves.enable_grace_s", "float", 0.1, "s", "after arm/rearm, before require_active applies",
           lo=0.0, hi=10.0),
+    Field("following_error.enabled", "bool", True, "", "trip when a joint stays beyond its window (CiA 402 0x6065/0x6066)"),
+    Field("following_error.window_rad", "floats", (0.5, 0.5, 0.15), "rad",
+          "|position demand - encoder| allowed per joint (0x6065)", lo=1e-5, hi=3.2, length=3),
+    Field("following_error.time_s", "floats", (0.1, 0.1, 0.1), "s",
+          "how long a joint may stay beyond its window (0x6066)", lo=1e-3, hi=10.0, length=3),
 ]
 
 

@@ -4,6 +4,7 @@
 # Per substep (after the controller step, before encoding the setpoints):
 #     sup.inp.t_s = t; sup.inp.substep = k; sup.inp.fresh_mask = meas.fresh_mask
 #     sup.inp.ctrl_status = status
+#     sup.set_demand(xd, xd_dot, t_xd)      # the controller's position demand (following error)
 #     if sup.check(&meas, &cmd) == SAFETY_TRIPPED: sup.safe_command(&cmd)
 # With a ControllerCodec attached, check() gathers node health and rejection counters
 # from it (gather()); without one, fill inp's counters yourself.
@@ -16,7 +17,7 @@ cdef enum:
     SAFETY_MAX_NODES = 16      # device nodes with a heartbeat / EMCY (10 in the DBC)
     SAFETY_EVENT_CAP = 256     # event ring (oldest overwritten, counted as dropped)
     SAFETY_WIN = 16            # error-time rings (e2e, bus errors)
-    SAFETY_N_CAUSES = 21
+    SAFETY_N_CAUSES = 22
 
 cpdef enum SafetyStateCode:
     SAFETY_INACTIVE = 0        # not armed yet: inputs tracked, nothing trips
@@ -45,6 +46,7 @@ cpdef enum SafetyCause:
     CAUSE_SENSOR_STUCK = 18    # reading frozen after it was moving
     CAUSE_EXTERNAL = 19        # trip() called by the application
     CAUSE_NOT_SEEN = 20        # (arm refusal only) an input or heartbeat never received
+    CAUSE_FOLLOWING_ERROR = 21 # |demand - position| beyond the window for longer than its time (CiA 402 0x6065/0x6066)
 
 cpdef enum SafetyEventKind:
     EV_TRIP = 1                # the first cause: entered the safe state
@@ -73,6 +75,10 @@ cdef struct SafetyIn:
     uint64_t bus_error_frames          # cumulative (CanBus.stats.rx_error_frames)
     uint64_t bus_off
     uint64_t error_passive
+    uint8_t demand_valid               # 1: demand_* hold the controller's position demand
+    double demand_rad[3]               # position demand (the controller's TD output) at demand_t_s
+    double demand_rate_rad_s[3]        # its rate, to refer it to an encoder's sample time
+    double demand_t_s
 
 cdef struct SafetyParams:
     double timeout_s[SAFETY_N_MON]
@@ -102,6 +108,10 @@ cdef struct SafetyParams:
     double buserr_window_s
     uint8_t require_active
     double grace_s
+    uint8_t fe_enabled
+    double fe_window[3]                # following error window (rad), per joint
+    double fe_time[3]                  # following error time (s), per joint
+    double substep_s
     int32_t n_nodes
     uint16_t sw_active
     uint16_t sw_fault_hold
@@ -138,6 +148,10 @@ cdef struct SafetyState:
     uint8_t enc_have[3]
     double low_since[6]
     double sat_since
+    double fe_since[3]                 # first sample of the current excursion beyond the window (-1: inside)
+    double fe_peak[3]                  # largest |following error| while armed
+    double fe_over_max[3]              # longest excursion beyond the window while armed (s)
+    double fe_last[3]                  # the latest following error (rad)
     double hb_last_t[SAFETY_MAX_NODES]
     uint8_t hb_seen[SAFETY_MAX_NODES]
     uint32_t hb_prev[SAFETY_MAX_NODES]
@@ -194,6 +208,8 @@ cdef class Supervisor:
     cdef void gather(self) noexcept nogil
     cdef int check(self, const Measurement* meas, const Command* cmd) noexcept nogil
     cdef void safe_command(self, Command* cmd) noexcept nogil
+    cdef void set_demand(self, const double* pos_rad, const double* rate_rad_s, double t_s) noexcept nogil
+    cdef void _following_error(self, int j, double t_sample, double x) noexcept nogil
     cdef int on_frame(self, uint32_t frame_id, const uint8_t* data, int dlc, double t_s) noexcept nogil
     cdef void on_estop(self, int active, int reason, double t_s) noexcept nogil
     cdef void trip_c(self, int cause, int index, int code, double value, double limit, double t_s) noexcept nogil

@@ -53,6 +53,7 @@ CAUSE_NAMES = {
     CAUSE_SATURATION: "saturation", CAUSE_E2E_ERRORS: "e2e_errors",
     CAUSE_LATE_FRAME: "late_frame", CAUSE_BUS_ERRORS: "bus_errors",
     CAUSE_SENSOR_STUCK: "sensor_stuck", CAUSE_EXTERNAL: "external", CAUSE_NOT_SEEN: "not_seen",
+    CAUSE_FOLLOWING_ERROR: "following_error",
 }
 CAUSE_TEXT = {
     CAUSE_NONE: "no cause",
@@ -76,6 +77,7 @@ CAUSE_TEXT = {
     CAUSE_SENSOR_STUCK: "{target}: reading repeated for {code} samples after moving",
     CAUSE_EXTERNAL: "trip requested: {target}",
     CAUSE_NOT_SEEN: "{target}: never received",
+    CAUSE_FOLLOWING_ERROR: "{target}: following error {value:.4g} rad beyond the window {limit:.4g} rad for {code} ms",
 }
 EVENT_KINDS = {EV_TRIP: "trip", EV_CAUSE: "cause", EV_WARNING: "warning", EV_ARM: "arm",
                EV_REARM: "rearm", EV_REFUSED: "refused", EV_LOSSY_ON: "lossy_on",
@@ -97,8 +99,9 @@ cdef uint32_t EVENT_MASK = ((1u << CAUSE_EMCY) | (1u << CAUSE_VELOCITY_LIMIT) |
                             (1u << CAUSE_NONFINITE_OUTPUT) | (1u << CAUSE_E2E_ERRORS) |
                             (1u << CAUSE_LATE_FRAME) | (1u << CAUSE_BUS_ERRORS) |
                             (1u << CAUSE_EXTERNAL))
-# level causes that do not block a re-arm (the enable sequence follows it)
-cdef uint32_t NONBLOCKING_MASK = (1u << CAUSE_VALVE_STATE)
+# level causes that do not block a re-arm (the enable sequence follows it; the controller's
+# bumpless re-activation after the re-arm seeds its demand from the measured position)
+cdef uint32_t NONBLOCKING_MASK = (1u << CAUSE_VALVE_STATE) | (1u << CAUSE_FOLLOWING_ERROR)
 
 
 def _choices(db, message, signal):
@@ -219,6 +222,11 @@ cdef class Supervisor:
         p.buserr_window_s = v["bus.window_s"]
         p.require_active = 1 if v["valves.require_active"] else 0
         p.grace_s = v["valves.enable_grace_s"]
+        p.fe_enabled = 1 if v["following_error.enabled"] else 0
+        for j in range(3):
+            p.fe_window[j] = v["following_error.window_rad"][j]
+            p.fe_time[j] = v["following_error.time_s"][j]
+        p.substep_s = substep_s
 
         # codes from the DBC value tables (never hand-coded)
         sw = _choices(db, "ValveStatusJ1", "StatusWord")
@@ -294,6 +302,8 @@ cdef class Supervisor:
             self.s.recent_t[i] = -INFINITY
         for i in range(6):
             self.s.low_since[i] = -1.0
+        for i in range(3):
+            self.s.fe_since[i] = -1.0
         self.s.sat_since = -1.0
         self.s.state = SAFETY_INACTIVE
 
@@ -458,6 +468,7 @@ cdef class Supervisor:
                 nm = rint(gap / p.period_s[m]) - 1.0
                 if nm > 0.0:
                     s.miss[m] += nm
+            late = 0
             if p.period_k[m] > 1:
                 kk = (inp.substep - p.phase_k[m]) % p.period_k[m]
                 if kk < 0:
@@ -478,6 +489,8 @@ cdef class Supervisor:
                 s.enc_t[j] = t
                 s.enc_have[j] = 1
                 _stuck_update(s, m, 0, x)
+                # sampled at the SYNC it answers (a late frame answers an earlier one)
+                self._following_error(j, t - late * p.substep_s, x)
             elif m < 6:
                 j = m - 3
                 _stuck_update(s, m, 0, meas.p_a_pa[j])
@@ -513,6 +526,17 @@ cdef class Supervisor:
             gap = t - s.last_t[m]
             if gap > lim + EPS_T:
                 self._cause(CAUSE_TIMEOUT, m, 0, gap, lim)
+
+        # ---- following error: an excursion beyond the window that lasts its time trips,
+        # checked every substep (a lost sample does not stretch the bound)
+        if p.fe_enabled:
+            for j in range(3):
+                if s.fe_since[j] >= 0.0:
+                    x = t - s.fe_since[j]
+                    if s.state == SAFETY_ARMED and x > s.fe_over_max[j]:
+                        s.fe_over_max[j] = x
+                    if x + EPS_T >= p.fe_time[j]:
+                        self._cause(CAUSE_FOLLOWING_ERROR, j, <int>rint(x * 1e3), s.fe_last[j], p.fe_window[j])
 
         # ---- heartbeats, node states, EMCY
         lim = p.hb_timeout_lossy_s if total >= p.corroboration else p.hb_timeout_s
@@ -633,6 +657,39 @@ cdef class Supervisor:
             cmd.valve_current_a[j] = 0.0
             cmd.control_word[j] = self.cw_disabled
 
+    cdef void set_demand(self, const double* pos_rad, const double* rate_rad_s, double t_s) noexcept nogil:
+        """The controller's position demand (its tracking differentiator's output) and
+        its rate at t_s, before check(); pos_rad == NULL: no demand (not active)."""
+        cdef int j
+        if pos_rad == NULL:
+            self.inp.demand_valid = 0
+            return
+        for j in range(3):
+            self.inp.demand_rad[j] = pos_rad[j]
+            self.inp.demand_rate_rad_s[j] = rate_rad_s[j] if rate_rad_s != NULL else 0.0
+        self.inp.demand_t_s = t_s
+        self.inp.demand_valid = 1
+
+    cdef void _following_error(self, int j, double t_sample, double x) noexcept nogil:
+        """Joint j's encoder sample x taken at t_sample: the demand at that time (the
+        demand extrapolated by its rate from when it was computed) minus x, against the
+        window. Without a demand (controller not active) nothing is tracked."""
+        cdef SafetyState* s = &self.s
+        cdef double e, ae
+        if not self.p.fe_enabled or not self.inp.demand_valid or not isfinite(x):
+            s.fe_since[j] = -1.0
+            return
+        e = (self.inp.demand_rad[j] + self.inp.demand_rate_rad_s[j] * (t_sample - self.inp.demand_t_s)) - x
+        ae = fabs(e)
+        s.fe_last[j] = e
+        if s.state == SAFETY_ARMED and ae > s.fe_peak[j]:
+            s.fe_peak[j] = ae
+        if ae > self.p.fe_window[j]:
+            if s.fe_since[j] < 0.0:
+                s.fe_since[j] = t_sample
+        else:
+            s.fe_since[j] = -1.0
+
     # ------------------------------------------------------------------ Python API
     def check_py(self, double t_s, long long substep, MeasurementBuffer meas not None,
                  CommandBuffer cmd=None, int ctrl_status=0, fresh_mask=None):
@@ -732,6 +789,7 @@ cdef class Supervisor:
 
     def _arm(self, int kind, double t_s):
         cdef uint32_t mask
+        cdef int j
         if not self.s.started:
             return False, ["not_seen (no check yet)"]
         mask = self._persisting(self.s.t_prev)
@@ -744,6 +802,9 @@ cdef class Supervisor:
         self.s.state = SAFETY_ARMED
         self.s.t_arm = t_s
         self.s.sat_since = -1.0
+        if kind == EV_REARM:
+            for j in range(3):        # the controller re-activates from the measured position
+                self.s.fe_since[j] = -1.0
         self.s.logged_mask = 0
         self._event(kind, CAUSE_NONE, -1, 0, 0.0, 0.0, t_s)
         return True, []
@@ -799,7 +860,7 @@ cdef class Supervisor:
             return None
         if cause in (CAUSE_HEARTBEAT, CAUSE_NODE_STATE, CAUSE_EMCY):
             return self.node_names[index] if index < len(self.node_names) else str(index)
-        if cause in (CAUSE_VELOCITY_LIMIT, CAUSE_POSITION_LIMIT) or (
+        if cause in (CAUSE_VELOCITY_LIMIT, CAUSE_POSITION_LIMIT, CAUSE_FOLLOWING_ERROR) or (
                 cause == CAUSE_NONFINITE_OUTPUT and index < 3):
             return f"J{index + 1}"
         if index < SAFETY_N_MON:
@@ -858,9 +919,36 @@ cdef class Supervisor:
                 "persisting": self.persisting(), "checks": int(self.s.checks)}
 
     def results(self):
-        """The run JSON's ``safety`` object: {tripped, trips, first, events, events_dropped}."""
+        """The run JSON's ``safety`` object: {tripped, trips, first, events, events_dropped,
+        following_error}."""
         return {"tripped": self.s.trips > 0, "trips": int(self.s.trips), "state": STATE_NAMES[self.s.state],
-                "first": self.first_cause(), "events": self.events(), "events_dropped": self.events_dropped}
+                "first": self.first_cause(), "events": self.events(), "events_dropped": self.events_dropped,
+                "following_error": self.following_error()}
+
+    def following_error(self):
+        """The following-error rule's figures (what its margins are chosen from): window
+        and time per joint, the largest |error| and the longest excursion beyond the
+        window seen while armed, and the latest error."""
+        cdef int j
+        return {"enabled": bool(self.p.fe_enabled),
+                "window_rad": [self.p.fe_window[j] for j in range(3)],
+                "time_s": [self.p.fe_time[j] for j in range(3)],
+                "peak_rad": [self.s.fe_peak[j] for j in range(3)],
+                "longest_excursion_s": [self.s.fe_over_max[j] for j in range(3)],
+                "last_rad": [self.s.fe_last[j] for j in range(3)]}
+
+    def set_demand_py(self, pos_rad=None, rate_rad_s=(0.0, 0.0, 0.0), double t_s=0.0):
+        """The controller's position demand for the next check (tests, tools); None: no demand."""
+        cdef double pos[3]
+        cdef double rate[3]
+        cdef int j
+        if pos_rad is None:
+            self.set_demand(NULL, NULL, 0.0)
+            return
+        for j in range(3):
+            pos[j] = float(pos_rad[j])
+            rate[j] = float(rate_rad_s[j])
+        self.set_demand(pos, rate, t_s)
 
     def estop_reason(self):
         """EStop Reason code (DBC table) the controller sends for the current trip, or

@@ -50,6 +50,7 @@ class Traffic:
         self.freq = freq
         self.frame_hooks = []
         self.signal_hooks = []
+        self.demand = None            # t -> (pos[3], rate[3], t_demand): the controller's demand
         self.ctrl_status = 0
         self.k = 0
         self.t_trip = None
@@ -114,6 +115,8 @@ class Traffic:
             if not self.sup.on_frame_py(fid, data, t):
                 self.rx.decode_to(self.meas, fid, data)
         self.cmd.set(sig["current"], (7, 7, 7))
+        if self.demand is not None:
+            self.sup.set_demand_py(*self.demand(t))
         st = self.sup.check_py(t, k, self.meas, self.cmd, self.ctrl_status)
         if not self.armed and t >= self.arm_at - 1e-12:
             self.arm_result = self.sup.arm(t)
@@ -154,6 +157,18 @@ class Traffic:
             if onset - 1e-12 <= t < end:
                 fn(sig)
         self.signal_hooks.append(hook)
+
+
+def trajectory_demand(tr: Traffic, srs_substep: int = 1):
+    """The demand a controller would send for the synthetic trajectory: its position and
+    rate at the latest SRS substep (as hdfra_rt.node does with the TD's output)."""
+    def demand(t):
+        k = int(round(t / DT))
+        t_d = max(k - (k - srs_substep) % 10, 0) * DT
+        a, w = tr.amplitude, tr.freq
+        return ([a[j] * math.sin(w[j] * t_d) for j in range(3)],
+                [a[j] * w[j] * math.cos(w[j] * t_d) for j in range(3)], t_d)
+    return demand
 
 
 def trip_delay(tr: Traffic, onset: float):
