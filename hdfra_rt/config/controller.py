@@ -15,6 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import ConfigError
+from .ceilings import GAINS, PHYSICAL, apply_ceilings
 from .schema import Field, Schema, load_toml
 
 DEFAULT_CONTROLLER_FILE = Path(__file__).with_name("controller.toml")
@@ -132,6 +133,31 @@ FIELDS = [
     V("nominal.cylinder_dead_volume_m3", (3e-4, 3e-4), 2, "m^3"),
 ]
 
+# ---- upper bounds: physical and tuning ceilings (ceilings.py), and the sampling rates
+# the observers run at (a discrete observer's bandwidth above the Nyquist rate pi/T of
+# its own sample period cannot be realised)
+FIELDS = apply_ceilings(FIELDS, GAINS, PHYSICAL)
+
+
+def _below_nyquist(key: str, bandwidth, period_key: str, substep: bool = False):
+    def rule(v):
+        period = v["schedule.major_period_s"] / (v["schedule.substeps"] if substep else 1)
+        w = bandwidth(v)
+        if w >= math.pi / period:
+            return (f"bandwidth {w:g} rad/s is not below the Nyquist rate pi/T = {math.pi / period:.4g} rad/s "
+                    f"of its {period * 1e3:g} ms sample period ({period_key})")
+        return None
+    return (key, rule)
+
+
+SAMPLING_RULES = [
+    _below_nyquist("beso.omega0_rad_s", lambda v: v["beso.omega0_rad_s"] * (1.0 + max(v["beso.gamma_max"])),
+                   "schedule.major_period_s; with 1 + beso.gamma_max"),
+    _below_nyquist("adrc.omega0_rad_s", lambda v: v["adrc.omega0_rad_s"], "schedule.major_period_s"),
+    _below_nyquist("sfs.observer_omega_rad_s", lambda v: v["sfs.observer_omega_rad_s"],
+                   "schedule.major_period_s / schedule.substeps", substep=True),
+]
+
 
 def _odd(v, k):
     return v[k] % 2 == 1
@@ -153,6 +179,7 @@ RULES = [
      if all(0.0 < x < v["nominal.link3_length_m"] for x in v["nominal.gauge_positions_m"])
      and v["nominal.gauge_positions_m"][0] != v["nominal.gauge_positions_m"][1]
      else "gauge positions must be distinct and inside (0, link3_length_m)"),
+    *SAMPLING_RULES,
 ]
 
 CONTROLLER_SCHEMA = Schema("controller", FIELDS, RULES)

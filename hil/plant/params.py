@@ -14,6 +14,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hdfra_rt.config.ceilings import PHYSICAL, apply_ceilings
 from hdfra_rt.config.schema import Field, Schema, load_toml
 from hdfra_rt.errors import ConfigError
 
@@ -53,7 +54,7 @@ def _cylinder_fields(j: str, base: str, rod: str) -> list[Field]:
 
 PLANT_SCHEMA = Schema(
     "plant",
-    [
+    apply_ceilings([
         _pos("arm.link1_length_m", 1.8, "m", "iota_1"),
         _pos("arm.link2_length_m", 2.5, "m", "iota_2"),
         _pos("arm.link3_length_m", 6.0, "m", "iota_3"),
@@ -90,7 +91,7 @@ PLANT_SCHEMA = Schema(
         *_cylinder_fields("cylinder2", "theta_11", "theta_21"),
         *_cylinder_fields("cylinder3", "theta_22", "theta_31"),
         Field("integrator.step_s", "float", 2e-4, "s", "fixed RK4 step", lo=1e-6, hi=1e-3),
-    ],
+    ], by_name=PHYSICAL),
     rules=[
         ("hydraulics.supply_pressure_pa",
          lambda v: None if v["hydraulics.supply_pressure_pa"] > v["hydraulics.return_pressure_pa"]

@@ -83,8 +83,8 @@ def test_integral_float_exponent_is_accepted(tmp_path):
 @pytest.mark.parametrize("section,key,value,bound", [
     ("srs", "alpha0", "1.0", "> 0 and < 1"),
     ("srs", "alpha0", "0.0", "> 0 and < 1"),
-    ("srs", "k1", "-0.5", ">= 0"),
-    ("srs", "beta_s", "0.0", "> 0"),
+    ("srs", "k1", "-0.5", ">= 0 and <= 100000"),
+    ("srs", "beta_s", "0.0", "> 0 and <= 10000"),
     ("limits", "valve_current_max_a", "2.0", "> 0 and <= 1"),
     ("limits", "torque_capacity_fraction", "0.01", ">= 0.05 and <= 1"),
     ("schedule", "substeps", "0", ">= 1 and <= 100"),
