@@ -1,5 +1,13 @@
-"""One entry point for a closed-loop case over any transport (direct, virtual, socketcan)."""
+"""One entry point for a closed-loop case over any transport (direct, virtual, socketcan).
+
+Everything a case can refuse is refused here, before any simulation: the transport's
+options (faults, captures and timing logs need a bus), faults that would never act
+within the run, and a reference the arm cannot follow (hil/feasibility.py). The
+feasibility figures and warnings go into the result (``reference``).
+"""
 from __future__ import annotations
+
+import sys
 
 from hdfra_rt.errors import UserError
 
@@ -7,22 +15,66 @@ from .closed_loop import run_direct
 from .scenarios import get_scenario
 
 
+def check_faults(faults, transport: str, duration_s: float):
+    """Parse the --fault specs; refuse them where they cannot act: on the direct
+    transport (no frames, no supervisor) or with an onset after the end of the run."""
+    if not faults:
+        return []
+    from .faults import parse_faults
+
+    parsed = parse_faults(faults)
+    if transport == "direct":
+        raise UserError(f"--fault {faults[0]!r}: faults need a bus transport (--transport virtual or socketcan); "
+                        "the direct transport has no frames and no safety supervisor")
+    for f in parsed:
+        if f.onset_s >= duration_s:
+            raise UserError(f"--fault {f.spec!r}: onset {f.onset_s:g} s is not within the run "
+                            f"(--duration {duration_s:g} s)")
+    return parsed
+
+
+def prepare_reference(trajectory, scenario, plant_params, ctrl_cfg, duration_s: float) -> dict:
+    """Tabulate the reference as the runs will and check the arm can follow it."""
+    from hdfra_rt.config.controller import load_controller_config
+    from hdfra_rt.reference import reference_table
+
+    from .feasibility import check_reference
+    from .plant.params import load_plant_params
+
+    ctrl_cfg = ctrl_cfg or load_controller_config()
+    h = ctrl_cfg.substep_s
+    table = reference_table(trajectory or scenario.trajectory, duration_s + 2 * h, h)
+    return check_reference(table, h, plant_params or load_plant_params())
+
+
 def run_case(controller: str, scenario_name: str, *, transport: str = "direct", mode: str = "lockstep",
              plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, seed: int = 0,
              channel: str | None = None, capture: str | None = None, rt_priority: int | None = None,
              faults=None, progress=None, timing_log: str | None = None):
     scenario = get_scenario(scenario_name, seed)
+    duration = float(duration_s if duration_s is not None else scenario.duration_s)
     if transport == "direct":
         if mode != "lockstep":
             raise UserError("--transport direct runs in lockstep only (there is no clock to follow)")
         if capture:
             raise UserError("--capture needs a bus transport (virtual or socketcan)")
-        return run_direct(controller, scenario, plant_params, ctrl_cfg, trajectory, duration_s, progress=progress)
-    try:
-        from .bus_harness import run_bus
-    except ImportError as exc:  # pragma: no cover - shipped together
-        raise UserError(f"bus transport unavailable: {exc}") from None
-    return run_bus(controller, scenario, transport=transport, mode=mode, plant_params=plant_params,
-                   ctrl_cfg=ctrl_cfg, trajectory=trajectory, duration_s=duration_s, channel=channel,
-                   capture=capture, rt_priority=rt_priority, faults=faults, progress=progress,
-                   timing_log=timing_log)
+        if timing_log:
+            raise UserError("--timing-log needs a bus transport (virtual or socketcan): the direct transport "
+                            "has no real-time loop")
+    check_faults(faults, transport, duration)
+    reference = prepare_reference(trajectory, scenario, plant_params, ctrl_cfg, duration)
+    for w in reference["warnings"]:
+        print(f"warning: --trajectory: {w}", file=sys.stderr)
+    if transport == "direct":
+        result = run_direct(controller, scenario, plant_params, ctrl_cfg, trajectory, duration_s, progress=progress)
+    else:
+        try:
+            from .bus_harness import run_bus
+        except ImportError as exc:  # pragma: no cover - shipped together
+            raise UserError(f"bus transport unavailable: {exc}") from None
+        result = run_bus(controller, scenario, transport=transport, mode=mode, plant_params=plant_params,
+                         ctrl_cfg=ctrl_cfg, trajectory=trajectory, duration_s=duration_s, channel=channel,
+                         capture=capture, rt_priority=rt_priority, faults=faults, progress=progress,
+                         timing_log=timing_log)
+    result.summary["reference"] = reference
+    return result
