@@ -19,8 +19,16 @@ from typing import Callable, Sequence
 from .errors import UserError
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse prints its usage block (several lines) before an error; the project's
+    rule is one ``error:`` line and exit 2. Subparsers inherit the class."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's hook
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(prog: str, description: str, package: str) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser = OneLineParser(prog=prog, description=description)
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -58,30 +66,46 @@ def run_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     except UserError as exc:
         if args.debug:
             traceback.print_exc()
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
+    except Exception as exc:  # noqa: BLE001 - a bug: one line for the user, the traceback with --debug
+        if args.debug:
+            traceback.print_exc()
+        print(f"error: internal error (please report it): {type(exc).__name__}: {_one_line(exc)}"
+              + ("" if args.debug else " (--debug shows the traceback)"), file=sys.stderr)
+        return 1
 
 
-def write_json(path: str | None, obj: object) -> None:
-    """Write `obj` as JSON to `path` ('-' is stdout); parent folders are created."""
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def write_json(path: str | None, obj: object, option: str = "--json") -> None:
+    """Write `obj` as JSON to `path` ('-' is stdout); parent folders are created. The
+    file is replaced atomically (a reader never sees half of it). Commands check the
+    destination before their work (cli_outputs.check_outputs); a failure here (disk
+    full) is still one line naming the option."""
     if not path:
         return
     text = json.dumps(obj, indent=2, sort_keys=False, default=_json_default)
     if path == "-":
         print(text)
         return
-    folder = os.path.dirname(path)
-    if folder:
-        os.makedirs(folder, exist_ok=True)
     tmp = f"{path}.tmp"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text + "\n")
-    os.replace(tmp, path)
+    try:
+        folder = os.path.dirname(path)
+        if folder:
+            os.makedirs(folder, exist_ok=True)
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text + "\n")
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise UserError(f"{option} {path}: cannot write ({exc.strerror or exc})") from None
 
 
 def _json_default(obj: object) -> object:

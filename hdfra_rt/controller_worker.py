@@ -18,7 +18,10 @@ import os
 from .errors import DeviceError, UserError
 
 
-def make_controller_worker(bus, config, schedule):
+def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_status=None,
+                           boot_status_every_s=10.0):
+    """boot_timeout_s: the boot wait (None: HDFRA_BOOT_TIMEOUT_S or 10 s; 0: forever);
+    boot_status(missing nodes, waited s) is called every boot_status_every_s meanwhile."""
     from .can.bus import CanBus
     from .can.codec import ControllerCodec
     from .can.schedule import default_schedule
@@ -42,5 +45,7 @@ def make_controller_worker(bus, config, schedule):
     node = ControllerNode(bus, ctrl, default_schedule(cfg.major_period_s, cfg.substeps), codec)
     node.attach_supervisor(Supervisor(codec=codec, major_period_s=cfg.major_period_s, substeps=cfg.substeps,
                                       current_limit_a=cfg["limits.valve_current_max_a"]))
-    node.boot(float(os.environ.get("HDFRA_BOOT_TIMEOUT_S", "10")))
+    if boot_timeout_s is None:
+        boot_timeout_s = float(os.environ.get("HDFRA_BOOT_TIMEOUT_S", "10"))
+    node.boot(boot_timeout_s, status=boot_status, status_every_s=boot_status_every_s)
     return node

@@ -29,3 +29,11 @@ class ConfigError(UserError):
 
 class DeviceError(UserError):
     """A bus or device cannot be opened or used (missing interface, no permission)."""
+
+
+class NotReadyError(DeviceError):
+    """A device or peer did not answer within its timeout (nodes that did not boot, a
+    controller that never sent SYNC). Exit code 3, not 2: the input may be right and a
+    later attempt may succeed, so the systemd unit restarts on it (docs/deploy.md)."""
+
+    exit_code = 3

@@ -25,7 +25,7 @@ from hdfra_rt.can.codec cimport ControllerCodec, RX_OK, CODEC_MAX_DLC
 from hdfra_rt.core.controllers cimport Controller
 from hdfra_rt.safety.supervisor cimport Supervisor, SAFETY_TRIPPED
 
-from .errors import DeviceError
+from .errors import NotReadyError
 
 REJECT_REASONS = ("unknown_id", "wrong_dlc", "bad_crc", "repeated_counter", "counter_jump", "out_of_range")
 
@@ -241,15 +241,23 @@ cdef class ControllerNode:
         return True
 
     # ------------------------------------------------------------------ boot
-    def boot(self, nodes_timeout_s=5.0, node_names=None):
-        """Wait for every device's heartbeat, NMT START all, enable the valves."""
-        deadline = time.perf_counter() + nodes_timeout_s
+    def boot(self, nodes_timeout_s=5.0, node_names=None, status=None, status_every_s=10.0):
+        """Wait for every device's heartbeat, NMT START all, enable the valves.
+        nodes_timeout_s 0: wait forever; status(missing names, waited s) is called every
+        status_every_s while waiting."""
+        t0 = time.perf_counter()
+        deadline = t0 + nodes_timeout_s if nodes_timeout_s > 0 else float("inf")
+        next_status = t0 + status_every_s
         wanted = set(node_names or [n for n in self.codec.node_names if n != "Controller"])
         seen = set()
         while seen != wanted:
-            if time.perf_counter() > deadline:
-                raise DeviceError(f"no boot-up heartbeat within {nodes_timeout_s:g} s from: "
-                                  + ", ".join(sorted(wanted - seen)))
+            now = time.perf_counter()
+            if now > deadline:
+                raise NotReadyError(f"no boot-up heartbeat within {nodes_timeout_s:g} s (--boot-timeout) from: "
+                                    + ", ".join(sorted(wanted - seen)))
+            if status is not None and now >= next_status:
+                next_status += status_every_s
+                status(sorted(wanted - seen), now - t0)
             msg = self.bus.recv(0.05)
             if msg is None:
                 continue

@@ -3,7 +3,9 @@ validation into (plant params, controller config)."""
 from __future__ import annotations
 
 import argparse
+import os
 
+from hdfra_rt.cli_types import number, seed
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.config.schema import parse_set_option
 from hdfra_rt.errors import ConfigError, UserError
@@ -23,11 +25,11 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="set_", metavar="KEY=VALUE", action="append", default=[],
                    help="override a parameter: plant.<key> (e.g. plant.bulk_modulus=4.9e8) or "
                         "controller.<key> (e.g. controller.srs.k1=0.4); repeatable")
-    p.add_argument("--seed", type=int, default=0, help="seed of the disturbance and sensor noise (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the disturbance and sensor noise (default 0)")
     p.add_argument("--out", metavar="DIR", help="write plots (PNG) and data (.npz) here")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--capture", metavar="PATH", help="candump .log capture of every frame (bus transports)")
-    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+    p.add_argument("--rt-priority", type=number(1, 99, integer=True), default=None, metavar="N",
                    help="SCHED_FIFO priority of the controller loop (realtime mode)")
 
 
@@ -55,6 +57,23 @@ def load_configs(args: argparse.Namespace):
     return plant, ctrl
 
 
+def add_duration(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=number(1.0, 3600.0, lo_open=True, unit="s"), default=None, metavar="S",
+                   help="simulated seconds, in (1, 3600] (default 10)")
+
+
+def check_capture(path: str | None) -> None:
+    """The capture format follows the suffix (python-can's writers); refuse others now."""
+    if not path:
+        return
+    from can.io.logger import MESSAGE_WRITERS
+
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix not in MESSAGE_WRITERS:
+        raise UserError(f"--capture {path}: unknown capture format {suffix or '(no suffix)'!r}; "
+                        f"use one of {', '.join(sorted(MESSAGE_WRITERS))}")
+
+
 def check_duration(value: float | None) -> float | None:
     if value is None:
         return None
@@ -64,4 +83,5 @@ def check_duration(value: float | None) -> float | None:
     return value
 
 
-__all__ = ["add_common", "load_configs", "split_overrides", "check_duration", "ConfigError"]
+__all__ = ["add_common", "add_duration", "load_configs", "split_overrides", "check_duration", "check_capture",
+           "ConfigError"]

@@ -143,6 +143,9 @@ def _print_loop(r: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..cli_outputs import check_outputs
+
+    check_outputs({"--json": args.json, "--timing-log": args.timing_log})
     names = args.section or list(SECTIONS)
     results: dict[str, Any] = {}
     for name in dict.fromkeys(names):

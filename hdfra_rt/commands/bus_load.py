@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 
 from ..cli_common import write_json
+from ..cli_outputs import check_outputs
+from ..cli_types import number
 from ..errors import UserError
 
 
@@ -16,11 +18,11 @@ def add_subparser(subparsers) -> None:
                     "frames per second and the worst-case bus load with bit stuffing at 1 Mbit/s "
                     "and 500 kbit/s (and at --bitrate).",
     )
-    p.add_argument("--bitrate", type=int, default=None, metavar="N",
+    p.add_argument("--bitrate", type=number(integer=True), default=None, metavar="N",
                    help="also report the load at N bit/s")
-    p.add_argument("--major-period-ms", type=float, default=None, metavar="MS",
+    p.add_argument("--major-period-ms", type=number(0.1, 1000.0, unit="ms"), default=None, metavar="MS",
                    help="major cycle period in ms (default 10)")
-    p.add_argument("--substeps", type=int, default=None, metavar="N",
+    p.add_argument("--substeps", type=number(1, 100, integer=True), default=None, metavar="N",
                    help="fast substeps per major cycle (default 10)")
     p.add_argument("--dbc", default=None, metavar="PATH", help="DBC file (default can_dbc/hdfra.dbc)")
     p.add_argument("--json", default=None, metavar="PATH", help="write the report as JSON ('-' = stdout)")
@@ -34,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.bitrate is not None and not 10_000 <= args.bitrate <= 8_000_000:
         raise UserError(f"--bitrate {args.bitrate}: expected 10000..8000000 bit/s")
+    check_outputs({"--json": args.json}, inputs={"--dbc": args.dbc})
     major = DEFAULT_MAJOR_PERIOD_S if args.major_period_ms is None else args.major_period_ms / 1000.0
     substeps = DEFAULT_SUBSTEPS if args.substeps is None else args.substeps
     db = load_dbc(args.dbc) if args.dbc else None

@@ -15,14 +15,19 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import os
 import sys
 import traceback
 from typing import Any
 
+from ..cli_outputs import check_outputs, expand_time_pattern
+from ..cli_types import number
 from ..errors import DeviceError, UserError
 
 CONTROLLER_HOOK = ("hdfra_rt.controller_worker", "make_controller_worker")
+MAX_DURATION_S = 366 * 86400.0     # a year: the loop's counters and the log stay far from overflow
+BOOT_STATUS_EVERY_S = 10.0         # journal; 2 s on a terminal
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -35,17 +40,27 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                    help="python-can bus: INTERFACE:CHANNEL[,key=value...], e.g. socketcan:can0, "
                         "virtual:hil0")
     p.add_argument("--config", metavar="FILE", help="controller configuration (TOML), e.g. /etc/hdfra/controller.toml")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until SIGINT/SIGTERM)")
-    p.add_argument("--timing-log", metavar="PATH", help="write the per-substep timing log here (.htl)")
-    p.add_argument("--rt-priority", type=int, metavar="N", help="SCHED_FIFO priority 1..99 of the loop thread")
-    p.add_argument("--cpu", type=int, metavar="K", help="pin the loop thread to CPU K (isolate it: docs/deploy.md)")
+    p.add_argument("--duration", type=number(0.0, MAX_DURATION_S, lo_open=True, unit="s"), metavar="S",
+                   help="stop after S seconds (default: until SIGINT/SIGTERM)")
+    p.add_argument("--timing-log", metavar="PATH",
+                   help="write the per-substep timing log here (.htl); strftime fields are expanded "
+                        "(timing-%%Y%%m%%d-%%H%%M%%S.htl: one log per start)")
+    p.add_argument("--boot-timeout", type=number(0.0, 86400.0, unit="s"), default=None, metavar="S",
+                   help="wait at most S seconds for every device's boot-up heartbeat (default "
+                        "$HDFRA_BOOT_TIMEOUT_S or 10; 0 = wait forever, with a status line); a timeout "
+                        "exits with code 3")
+    p.add_argument("--rt-priority", type=number(integer=True), metavar="N", help="SCHED_FIFO priority 1..99 of the loop thread")
+    p.add_argument("--cpu", type=number(0, integer=True), metavar="K",
+                   help="pin the loop thread to CPU K (isolate it: docs/deploy.md)")
     p.add_argument("--mlock", action="store_true", help="mlockall(MCL_CURRENT|MCL_FUTURE)")
     p.add_argument("--require-rt", action="store_true",
                    help="refuse to run if --rt-priority/--cpu/--mlock cannot be applied (default: warn)")
-    p.add_argument("--spin-us", type=float, default=150.0, metavar="US",
+    p.add_argument("--spin-us", type=number(0.0, 1e6, unit="us"), default=150.0, metavar="US",
                    help="busy-wait tail before each deadline (default 150 us; 0 = sleep only)")
-    p.add_argument("--substeps", type=int, default=10, metavar="N", help="fast substeps per major cycle (default 10)")
-    p.add_argument("--major-period-ms", type=float, default=10.0, metavar="MS", help="major cycle (default 10 ms)")
+    p.add_argument("--substeps", type=number(1, 100, integer=True), default=10, metavar="N",
+                   help="fast substeps per major cycle (default 10)")
+    p.add_argument("--major-period-ms", type=number(0.1, 1000.0, unit="ms"), default=10.0, metavar="MS",
+                   help="major cycle (default 10 ms)")
     p.add_argument("--worker", choices=("controller", "synthetic"), default="controller",
                    help="controller (default) or synthetic: SYNC + drain only, for timing bring-up")
     p.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
@@ -102,6 +117,24 @@ def load_controller_hook() -> Any:
     return fn
 
 
+def _make_controller(make_worker: Any, bus: Any, args: argparse.Namespace, schedule: Any) -> Any:
+    """The controller hook with the boot wait of --boot-timeout (0: forever, a status
+    line on stderr meanwhile), for a hook that takes it (the packaged one does; the
+    hook contract of docs/deploy.md is (bus, config, schedule))."""
+    if "boot_timeout_s" not in inspect.signature(make_worker).parameters:
+        return make_worker(bus, args.config, schedule)
+    every = 2.0 if sys.stderr.isatty() else BOOT_STATUS_EVERY_S
+
+    def status(missing: list[str], waited_s: float) -> None:
+        limit = ("--boot-timeout 0: waiting until they do" if args.boot_timeout == 0
+                 else f"--boot-timeout {args.boot_timeout if args.boot_timeout is not None else 'default'}")
+        print(f"waiting for the boot-up heartbeat of {len(missing)} node(s): {', '.join(missing)} "
+              f"({waited_s:.0f} s; {limit})", file=sys.stderr, flush=True)
+
+    return make_worker(bus, args.config, schedule, boot_timeout_s=args.boot_timeout, boot_status=status,
+                       boot_status_every_s=every)
+
+
 def run(args: argparse.Namespace) -> int:
     from ..rt.rtsettings import RtSettings
     from ..rt.runtime import Runtime
@@ -111,18 +144,20 @@ def run(args: argparse.Namespace) -> int:
     settings = RtSettings(priority=args.rt_priority, cpu=args.cpu, mlock=args.mlock,
                           require_rt=args.require_rt)
     settings.validate()
-    if args.duration is not None and args.duration <= 0:
-        raise UserError("--duration must be > 0")
     if args.worker == "controller":
         make_worker = load_controller_hook()
         if not args.config:
             raise UserError("--config FILE is required with the controller worker")
         if not os.path.exists(args.config):
             raise UserError(f"--config {args.config}: no such file")
+        if os.path.isdir(args.config):
+            raise UserError(f"--config {args.config}: is a folder, expected a TOML file")
+    timing_log = expand_time_pattern(args.timing_log)
+    check_outputs({"--timing-log": timing_log}, inputs={"--config": args.config})
     bus = open_bus(args.bus)
     try:
         if args.worker == "controller":
-            factory = lambda s: make_worker(bus, args.config, s)  # noqa: E731
+            factory = lambda s: _make_controller(make_worker, bus, args, s)  # noqa: E731
         else:
             def factory(s: Schedule) -> Any:
                 from ..rt.bench_worker import SyntheticWorker
@@ -130,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
                 raw = getattr(bus, "bus", bus)  # hdfra_rt.can.bus.CanBus wraps the python-can bus
                 return SyntheticWorker(raw, busy_us=0.0, plant_bus=None, respond=0, send_setpoints=False)
         progress = {"auto": True, "on": True, "off": False}[args.progress]
-        rt = Runtime(schedule, factory, settings=settings, timing_log=args.timing_log,
+        rt = Runtime(schedule, factory, settings=settings, timing_log=timing_log,
                      duration_s=args.duration, progress=progress,
                      extra_header={"bus": args.bus, "config": args.config, "worker_kind": args.worker})
         try:

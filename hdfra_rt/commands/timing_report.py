@@ -3,6 +3,8 @@ timing log (docs/timing_log.md) and more."""
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 
 from ..cli_common import write_json
 from ..errors import UserError
@@ -23,17 +25,32 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..cli_outputs import check_outputs
     from ..rt.report import format_text, load_and_analyze, plot
     from ..rt.timing_log import TimingLogError
 
+    if os.path.isdir(args.log):
+        raise UserError(f"{args.log}: is a folder, expected a timing log file (.htl)")
+    if args.plot:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError as exc:
+            raise UserError(f"--plot needs matplotlib ({exc})") from None
+    check_outputs({"--json": args.json, "--plot": args.plot}, inputs={"LOG": args.log})
     try:
         header, rec, analysis = load_and_analyze(args.log)
     except FileNotFoundError:
         raise UserError(f"{args.log}: no such file") from None
     except TimingLogError as exc:
         raise UserError(str(exc)) from None
+    except OSError as exc:
+        raise UserError(f"{args.log}: cannot read ({exc.strerror or exc})") from None
     if args.json != "-":
         print(format_text(header, analysis, args.log))
+    corrupt = analysis["corrupt_records"]["count"]
+    if corrupt:
+        print(f"warning: {args.log}: {corrupt} corrupt record(s) (checksum mismatch) left out of every figure",
+              file=sys.stderr)
     out = {"log": args.log, "header": {k: v for k, v in header.items() if k != "footer"},
            "footer": header.get("footer"), **analysis}
     write_json(args.json, out)

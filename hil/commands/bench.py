@@ -15,6 +15,8 @@ import traceback
 from typing import Any
 
 from hdfra_rt.cli_common import write_json
+from hdfra_rt.cli_outputs import check_outputs
+from hdfra_rt.cli_types import number
 
 SECTIONS = {
     "plant": ("hil.bench_plant", "run_plant_bench", "format_plant"),
@@ -29,9 +31,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                    help="run only this section (repeatable; default: all)")
     p.add_argument("--quick", action="store_true", help="short runs (smoke test, CI)")
     g = p.add_argument_group("plant section")
-    g.add_argument("--duration", type=float, default=10.0, metavar="S",
+    g.add_argument("--duration", type=number(0.0, 3600.0, lo_open=True, unit="s"), default=10.0, metavar="S",
                    help="simulated seconds of the fixed-step run (default 10)")
-    g.add_argument("--ivp-duration", type=float, default=0.5, metavar="S",
+    g.add_argument("--ivp-duration", type=number(0.0, 60.0, lo_open=True, unit="s"), default=0.5, metavar="S",
                    help="simulated seconds of the solve_ivp reference run (default 0.5; Radau is slow)")
     g.add_argument("--plant", metavar="FILE", help="plant parameter file (default: the packaged one)")
     g.add_argument("--set", dest="set_", metavar="KEY=VALUE", action="append", default=[],
@@ -109,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         from hil.commands.model_info import load_params
 
         args.plant_params = load_params(args)
+    check_outputs({"--json": args.json}, inputs={"--plant": getattr(args, "plant", None)})
     results: dict[str, Any] = {}
     for name in dict.fromkeys(names):
         print(f"running {name} bench ...", file=sys.stderr, flush=True)

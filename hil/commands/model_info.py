@@ -38,7 +38,10 @@ def load_params(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    from hdfra_rt.cli_outputs import check_outputs
+
     params = load_params(args)
+    check_outputs({"--json": args.json}, inputs={"--plant": args.plant})
     from hil.plant.info import format_text, model_info
 
     info = model_info(params)

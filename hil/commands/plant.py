@@ -15,7 +15,9 @@ import sys
 import threading
 
 from hdfra_rt.cli_common import write_json
-from hdfra_rt.errors import UserError
+from hdfra_rt.cli_outputs import check_outputs
+from hdfra_rt.cli_types import number, seed
+from hdfra_rt.errors import NotReadyError, UserError
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -32,20 +34,21 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                    help="lockstep: one substep per SYNC (deterministic); realtime: wall clock")
     p.add_argument("--scenario", default="paper-nominal", metavar="NAME",
                    help="scenario (hil.scenarios; default paper-nominal)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed of the devices (and the scenario)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
+    p.add_argument("--seed", type=seed, default=0, help="noise seed of the devices (and the scenario)")
+    p.add_argument("--duration", type=number(0.0, 86400.0, lo_open=True, unit="s"), default=None, metavar="S",
                    help="stop after S simulated seconds (lockstep) or wall seconds (realtime)")
     p.add_argument("--plant", metavar="FILE", help="plant parameter file (default hil/plant/default_plant.toml)")
     p.add_argument("--set", dest="set_", metavar="KEY=VALUE", action="append", default=[],
                    help="override one plant parameter (repeatable)")
     p.add_argument("--truth", metavar="PATH", help="save the ground truth here (.npz)")
-    p.add_argument("--substeps", type=int, default=10, metavar="N", help="substeps per major cycle (default 10)")
-    p.add_argument("--major-period-ms", type=float, default=10.0, metavar="MS",
+    p.add_argument("--substeps", type=number(1, 100, integer=True), default=10, metavar="N",
+                   help="substeps per major cycle (default 10)")
+    p.add_argument("--major-period-ms", type=number(0.1, 1000.0, unit="ms"), default=10.0, metavar="MS",
                    help="major cycle period (default 10 ms)")
-    p.add_argument("--sync-timeout", type=float, default=2.0, metavar="S",
+    p.add_argument("--sync-timeout", type=number(0.0, 3600.0, lo_open=True, unit="s"), default=2.0, metavar="S",
                    help="exit when no SYNC arrived for S seconds of wall time (default 2)")
-    p.add_argument("--start-timeout", type=float, default=None, metavar="S",
-                   help="exit if the first SYNC does not arrive within S seconds (default: wait)")
+    p.add_argument("--start-timeout", type=number(0.0, 86400.0, lo_open=True, unit="s"), default=None, metavar="S",
+                   help="fail (exit 3) if the first SYNC does not arrive within S seconds (default: wait)")
     p.add_argument("--capture", metavar="PATH", help="log every frame (candump .log, .asc, .blf by suffix)")
     p.add_argument("--json", metavar="PATH", help="write the run summary as JSON ('-' = stdout)")
     p.add_argument("--quiet", action="store_true", help="no summary line")
@@ -64,6 +67,12 @@ def run(args: argparse.Namespace) -> int:
     overrides = dict(parse_set_option(s) for s in args.set_)
     params = load_plant_params(args.plant, overrides or None)
     scenario = get_scenario(args.scenario, args.seed)
+    if args.capture:
+        from hil.options import check_capture
+
+        check_capture(args.capture)
+    check_outputs({"--json": args.json, "--truth": args.truth, "--capture": args.capture},
+                  inputs={"--plant": args.plant})
     sim = PlantSimulator(args.bus, params, scenario, args.mode, args.seed,
                          major_period_s=args.major_period_ms / 1000.0, substeps=args.substeps,
                          duration_s=args.duration, sync_timeout_s=args.sync_timeout,
@@ -77,12 +86,16 @@ def run(args: argparse.Namespace) -> int:
         summary = dict(sim.summary, end_reason="interrupted")
     finally:
         restore()
-    if not args.quiet:
+    if not args.quiet and summary.get("end_reason") != "no SYNC":
         print(f"plant {summary['mode']}: {summary['syncs']} SYNCs, {summary['sim_time_s']:.3f} s simulated in "
               f"{summary['wall_s']:.2f} s, {summary['frames_sent']} frames sent, {summary['frames_received']} "
               f"received, end: {summary['end_reason']}, valves {'/'.join(summary['valve_states'])}"
               + (f", truth {args.truth}" if args.truth else ""), file=sys.stderr)
     write_json(args.json, summary)
+    if summary.get("end_reason") == "no SYNC":
+        # the summary and the truth are written; the start itself failed
+        raise NotReadyError(f"no SYNC from a controller on {args.bus} within --start-timeout "
+                            f"{args.start_timeout:g} s: is the controller running on that bus?")
     return 0
 
 

@@ -11,9 +11,10 @@ import sys
 import numpy as np
 
 from hdfra_rt.cli_common import write_json
+from hdfra_rt.cli_outputs import check_outputs
 
 from ..harness import run_case
-from ..options import add_common, check_duration, load_configs
+from ..options import add_common, add_duration, check_capture, check_duration, load_configs
 from ..progress import Progress
 from ..scenarios import SCENARIOS
 
@@ -22,27 +23,42 @@ def add_subparser(subparsers) -> None:
     p = subparsers.add_parser("run", help="run one controller on one scenario (direct, virtual or socketcan)")
     p.add_argument("--controller", choices=("cc", "adrc", "pid"), default="cc")
     p.add_argument("--scenario", choices=SCENARIOS, default="paper-nominal")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default 10)")
+    add_duration(p)
     p.add_argument("--trajectory", metavar="EXPR|FILE",
                    help="three expressions of t separated by ';' (e.g. 'cos(2*t);0.8*sin(1.5*t);0') "
                         "or a CSV of t and three angles (rad)")
     p.add_argument("--json", metavar="PATH", help="write the result object ('-' = stdout)")
+    p.add_argument("--timing-log", metavar="PATH",
+                   help="keep the controller loop's timing log here (.htl; bus transports): hdfra-rt timing-report reads it")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault (bus transports), e.g. drop:0.05 or encoder-timeout:J2@2.0s; repeatable")
     add_common(p)
     p.set_defaults(func=run)
 
 
+def input_files(args: argparse.Namespace) -> dict:
+    """The files a HIL command reads (no output may overwrite one)."""
+    traj = getattr(args, "trajectory", None)
+    return {"--config": args.config, "--plant": args.plant,
+            "--trajectory": traj if traj and traj.lower().endswith(".csv") else None}
+
+
 def run(args: argparse.Namespace) -> int:
     plant, ctrl = load_configs(args)
     duration = check_duration(args.duration)
+    check_capture(args.capture)
+    check_outputs({"--json": args.json, "--capture": args.capture, "--timing-log": args.timing_log},
+                  {"--out": args.out}, inputs=input_files(args))
     bar = Progress(f"{args.controller}/{args.scenario}", enabled=not args.no_progress and args.json != "-")
     result = run_case(args.controller, args.scenario, transport=args.transport, mode=args.mode,
                       plant_params=plant, ctrl_cfg=ctrl, trajectory=args.trajectory, duration_s=duration,
                       seed=args.seed, channel=args.channel, capture=args.capture,
-                      rt_priority=args.rt_priority, faults=args.fault or None, progress=bar.update)
+                      rt_priority=args.rt_priority, faults=args.fault or None, progress=bar.update,
+                      timing_log=args.timing_log)
     bar.close()
     summary = result.summary
+    if args.json != "-":
+        write_json(args.json, summary)      # the result first: nothing after it can lose it
     if args.out:
         os.makedirs(args.out, exist_ok=True)
         np.savez_compressed(os.path.join(args.out, f"{args.controller}_{args.scenario}.npz"), t=result.t,
@@ -59,4 +75,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {key:<22}" + "  ".join(f"{x:.3e}" for x in m[key]))
         if summary.get("observer"):
             print("  observer error ratio  " + "  ".join(f"{x:.3f}" for x in summary["observer"]["disturbance_error_ratio"]))
+        first = (summary.get("safety") or {}).get("first")
+        if first:
+            print(f"  safety: tripped at t = {first['t_s']:.3f} s: {first['cause']} ({first.get('text')})")
+        if args.timing_log:
+            print(f"  timing log: {args.timing_log}")
     return 0

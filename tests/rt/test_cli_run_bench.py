@@ -17,7 +17,8 @@ can = pytest.importorskip("can")
 
 def test_run_with_no_devices_on_the_bus_is_a_clear_error(tmp_path, capsys):
     """The controller worker boots the devices first: with nobody on the bus, one line
-    naming the silent nodes and exit code 2, no traceback."""
+    naming the silent nodes and exit code 3 (not ready: a later start may succeed), no
+    traceback."""
     import os
 
     from hdfra_rt.config.controller import DEFAULT_CONTROLLER_FILE
@@ -29,7 +30,7 @@ def test_run_with_no_devices_on_the_bus_is_a_clear_error(tmp_path, capsys):
     finally:
         del os.environ["HDFRA_BOOT_TIMEOUT_S"]
     err = capsys.readouterr().err
-    assert rc == 2 and "no boot-up heartbeat" in err and "ValveJ1" in err
+    assert rc == 3 and "no boot-up heartbeat" in err and "ValveJ1" in err
     assert err.count("\n") == 1
 
 

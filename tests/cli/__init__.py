@@ -1,0 +1,1 @@
+"""Command-line tests: bad input, outputs, fuzzing of both CLIs."""
