@@ -3,13 +3,24 @@
 Auto-discovery keeps setup.py out of every change that adds a compiled module.
 HDFRA_EXT=<prefix>[,<prefix>...] limits a build to some modules (handy when several
 people rebuild different parts of the tree in place at the same time).
+
+Extensions compile in parallel (HDFRA_JOBS, default: every core). HDFRA_REUSE_INPLACE=1
+makes a wheel (or any build into build/) take an extension's in-place build (the .so
+beside its .pyx, left by `build_ext --inplace` or `pip install -e .`) when it is newer
+than every source of this tree it is built from (its .pyx, the .pxd it cimports, the C
+headers beside them), instead of compiling it again: a tree just built in place (CI)
+gives its wheel in seconds, not minutes. Cython's own includes do not count: a
+reinstalled Cython does not change what a module means.
 """
 import glob
 import os
+import shutil
+import sysconfig
 
 import numpy
 from Cython.Build import cythonize
 from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
 
 PACKAGES = ("hdfra_rt", "hil", "firmware_model")
 only = [p for p in os.environ.get("HDFRA_EXT", "").split(",") if p]
@@ -36,7 +47,42 @@ for path in sources:
         )
     )
 
+
+
+class BuildExt(build_ext):
+    """Parallel compilation; optionally the in-place build of an unchanged extension."""
+
+    def finalize_options(self):
+        super().finalize_options()
+        if self.parallel is None:
+            self.parallel = int(os.environ.get("HDFRA_JOBS", "0")) or os.cpu_count() or 1
+
+    def build_extension(self, ext):
+        if os.environ.get("HDFRA_REUSE_INPLACE") == "1" and not self.inplace:
+            built = os.path.join(*ext.name.split(".")) + sysconfig.get_config_var("EXT_SUFFIX")
+            if os.path.exists(built) and all(os.path.getmtime(built) >= os.path.getmtime(p)
+                                             for p in _tree_sources(ext.name)):
+                target = self.get_ext_fullpath(ext.name)
+                os.makedirs(os.path.dirname(target), exist_ok=True)
+                shutil.copy2(built, target)
+                return
+        super().build_extension(ext)
+
+
+def _tree_sources(name):
+    """The files of this tree an extension is built from: its .pyx, what it cimports
+    (Cython's dependency tree) and the C headers in those folders."""
+    from Cython.Build.Dependencies import create_dependency_tree
+
+    root = os.path.dirname(os.path.abspath(__file__))
+    pyx = name.replace(".", os.sep) + ".pyx"
+    deps = {d for d in create_dependency_tree().all_dependencies(pyx) if os.path.abspath(d).startswith(root)}
+    headers = {h for d in deps for h in glob.glob(os.path.join(os.path.dirname(d) or ".", "*.h"))}
+    return deps | headers | {pyx}
+
+
 setup(
+    cmdclass={"build_ext": BuildExt},
     ext_modules=cythonize(
         extensions,
         compiler_directives={
@@ -48,5 +94,6 @@ setup(
             "embedsignature": True,
         },
         quiet=True,
+        nthreads=int(os.environ.get("HDFRA_JOBS", "0")) or os.cpu_count() or 1,
     )
 )
