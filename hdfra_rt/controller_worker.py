@@ -13,9 +13,23 @@ point after that (status CTRL_NO_REFERENCE).
 """
 from __future__ import annotations
 
+import math
 import os
 
 from .errors import DeviceError, UserError
+
+
+def _env_seconds(name: str, default: float, lo: float, hi: float) -> float:
+    text = os.environ.get(name)
+    if text is None:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        raise UserError(f"{name}={text!r}: not a number of seconds") from None
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise UserError(f"{name}={text!r}: must be within [{lo:g}, {hi:g}] s")
+    return value
 
 
 def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_status=None,
@@ -28,7 +42,7 @@ def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_s
     from .config.controller import load_controller_config
     from .core.controllers import make_controller
     from .node import ControllerNode
-    from .reference import paper_reference_table
+    from .reference import check_joint_limits, paper_reference_table
     from .safety.supervisor import Supervisor
 
     cfg = load_controller_config(config)
@@ -37,15 +51,23 @@ def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_s
                         f"differ from the loop's (--major-period-ms/--substeps)")
     if not isinstance(bus, CanBus):
         raise DeviceError("the controller worker needs an hdfra_rt.can.bus.CanBus")
-    seconds = float(os.environ.get("HDFRA_REFERENCE_S", "3600"))
-    table = paper_reference_table(os.environ.get("HDFRA_TRAJECTORY"), seconds, cfg.substep_s)
+    codec = ControllerCodec()
+    seconds = _env_seconds("HDFRA_REFERENCE_S", 3600.0, 1.0, 9000.0)
+    safety = Supervisor(codec=codec, major_period_s=cfg.major_period_s, substeps=cfg.substeps,
+                        current_limit_a=cfg["limits.valve_current_max_a"])
+    try:
+        table = paper_reference_table(os.environ.get("HDFRA_TRAJECTORY"), seconds, cfg.substep_s)
+        sc = safety.config
+        check_joint_limits(table, cfg.substep_s, sc["limits.position_min_rad"], sc["limits.position_max_rad"],
+                           sc["limits.velocity_max_rad_s"], f"limits.* of {sc.source}")
+    except UserError as exc:
+        # the reference of the deployed controller comes from the environment
+        raise UserError(str(exc).replace("--trajectory", "HDFRA_TRAJECTORY", 1)) from None
     ctrl = make_controller("cc", cfg)
     ctrl.set_reference(table, cfg.substep_s)
-    codec = ControllerCodec()
     node = ControllerNode(bus, ctrl, default_schedule(cfg.major_period_s, cfg.substeps), codec)
-    node.attach_supervisor(Supervisor(codec=codec, major_period_s=cfg.major_period_s, substeps=cfg.substeps,
-                                      current_limit_a=cfg["limits.valve_current_max_a"]))
+    node.attach_supervisor(safety)
     if boot_timeout_s is None:
-        boot_timeout_s = float(os.environ.get("HDFRA_BOOT_TIMEOUT_S", "10"))
+        boot_timeout_s = _env_seconds("HDFRA_BOOT_TIMEOUT_S", 10.0, 0.0, 86400.0)
     node.boot(boot_timeout_s, status=boot_status, status_every_s=boot_status_every_s)
     return node

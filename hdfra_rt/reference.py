@@ -40,15 +40,16 @@ MAX_CHARS = 500            # per expression
 MAX_NODES = 200            # syntax nodes per expression
 MAX_DEPTH = 32             # nesting levels of the syntax tree
 EVAL_BUDGET_S = 20.0       # estimated evaluation time of the three expressions over the run
+MAX_SAMPLES = 10_000_000   # rows of the table (72 bytes each): 2.8 h at 1 ms
 _PROBE_SAMPLES = 2000
 _BINOPS = {ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply, ast.Div: np.divide,
            ast.Pow: np.power}
 _UNARY = {ast.USub: np.negative, ast.UAdd: np.positive}
 
 
-def _bad(expr: str, problem: str) -> UserError:
+def _bad(expr: str, problem: str, source: str = "--trajectory") -> UserError:
     shown = expr if len(expr) <= 60 else expr[:57] + "..."
-    return UserError(f"--trajectory {shown!r}: {problem}")
+    return UserError(f"{source} {shown!r}: {problem}")
 
 
 def _depth_and_size(tree: ast.AST) -> tuple[int, int]:
@@ -178,8 +179,9 @@ def _check_span(duration_s: float, dt_s: float) -> int:
     if not (math.isfinite(duration_s) and duration_s > 0 and math.isfinite(dt_s) and dt_s > 0):
         raise UserError(f"reference: duration {duration_s!r} s and step {dt_s!r} s must be finite and > 0")
     n = int(round(duration_s / dt_s)) + 2
-    if n > 50_000_000:
-        raise UserError(f"reference: {duration_s:g} s at {dt_s:g} s is {n} samples, more than 5e7")
+    if n > MAX_SAMPLES:
+        raise UserError(f"reference: {duration_s:g} s at {dt_s:g} s is {n} samples ({n * 72 / 1e6:.0f} MB), "
+                        f"more than {MAX_SAMPLES:.0e}")
     return n
 
 

@@ -54,7 +54,17 @@ def load_configs(args: argparse.Namespace):
     plant_over, ctrl_over = split_overrides(args.set_)
     plant = load_plant_params(args.plant, plant_over)
     ctrl = load_controller_config(args.config, ctrl_over)
+    check_substep(plant, ctrl.substep_s, "schedule.major_period_s / schedule.substeps")
     return plant, ctrl
+
+
+def check_substep(plant, substep_s: float, key: str, source: str = "--set") -> None:
+    """The plant advances by whole integrator steps per substep (one SYNC)."""
+    step = plant["integrator.step_s"]
+    ratio = substep_s / step
+    if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-6:
+        raise ConfigError(source, key, f"the controller's substep {substep_s * 1e3:.6g} ms is not a whole number "
+                                        f"of the plant's integrator steps (integrator.step_s = {step:g} s)")
 
 
 def add_duration(p: argparse.ArgumentParser) -> None:

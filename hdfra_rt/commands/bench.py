@@ -16,6 +16,7 @@ import traceback
 from typing import Any
 
 from ..cli_common import write_json
+from ..cli_types import number
 
 SECTIONS = {
     "codec": ("hdfra_rt.bench_codec", "run_codec_bench"),
@@ -31,14 +32,14 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                    help="run only this section (repeatable; default: all)")
     p.add_argument("--quick", action="store_true", help="short runs (smoke test, CI)")
     g = p.add_argument_group("loop section")
-    g.add_argument("--cycles", type=int, default=None, help="loop cycles (default 10000 = 10 s; --quick 1000)")
-    g.add_argument("--rt-priority", type=int, default=80, metavar="N",
+    g.add_argument("--cycles", type=number(1, 10_000_000, integer=True), default=None, help="loop cycles (default 10000 = 10 s; --quick 1000)")
+    g.add_argument("--rt-priority", type=number(0, 99, integer=True), default=80, metavar="N",
                    help="SCHED_FIFO priority of the loop and of cyclictest (default 80; 0 = none)")
-    g.add_argument("--cpu", type=int, default=None, metavar="K", help="pin the loop and cyclictest to CPU K")
-    g.add_argument("--spin-us", type=float, default=150.0, metavar="US", help="spin tail (default 150 us)")
-    g.add_argument("--busy-us", type=float, default=8.0, metavar="US",
+    g.add_argument("--cpu", type=number(0, integer=True), default=None, metavar="K", help="pin the loop and cyclictest to CPU K")
+    g.add_argument("--spin-us", type=number(0.0, 1e6, unit="us"), default=150.0, metavar="US", help="spin tail (default 150 us)")
+    g.add_argument("--busy-us", type=number(0.0, 1e6, unit="us"), default=8.0, metavar="US",
                    help="compiled work per substep of the synthetic worker (default 8 us)")
-    g.add_argument("--period-us", type=int, default=1000, metavar="US", help="substep period (default 1000)")
+    g.add_argument("--period-us", type=number(10, 1_000_000, integer=True), default=1000, metavar="US", help="substep period (default 1000)")
     g.add_argument("--no-cyclictest", action="store_true", help="do not run cyclictest")
     g.add_argument("--no-mlock", action="store_true", help="do not mlockall")
     g.add_argument("--require-rt", action="store_true", help="fail if the RT settings are not permitted")

@@ -66,6 +66,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--duration must be > 0")
     overrides = dict(parse_set_option(s) for s in args.set_)
     params = load_plant_params(args.plant, overrides or None)
+    from hil.options import check_substep
+
+    check_substep(params, args.major_period_ms / 1000.0 / args.substeps, "--major-period-ms / --substeps",
+                  "hdfra-hil plant")
     scenario = get_scenario(args.scenario, args.seed)
     if args.capture:
         from hil.options import check_capture

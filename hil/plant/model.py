@@ -11,6 +11,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import fsolve
 
+from hdfra_rt.errors import UserError
+
 from .integrator import CompiledPlant
 from .params import PlantParams, load_plant_params
 
@@ -75,6 +77,11 @@ def rest_state(params: PlantParams, gamma0=(0.0, 0.0, 0.0), plant: CompiledPlant
             length = math.sqrt(a * a + b * b - 2 * a * b * math.cos(chi))
             arm = a * b * math.sin(chi) / length
         force = tau[j] / arm
+        f_max, f_min = ps * area_a - pt * area_b, pt * area_a - ps * area_b
+        if not f_min < force < f_max:
+            raise UserError(f"{params.source}: actuator {j + 1} cannot hold the arm at rest (static torque "
+                            f"{tau[j] / 1e3:.4g} kN m, stall capacity {(f_max if force > 0 else f_min) * arm / 1e3:.4g} "
+                            "kN m at this pose): the plant parameters describe an arm its hydraulics cannot carry")
 
         def residual(x, area_a=area_a, area_b=area_b, force=force):
             xv, pa_mpa, pb_mpa = x

@@ -106,6 +106,13 @@ CASES = [
     ("hdfra-rt", ["timing-report", "{bad_header}"], 2, "the header is corrupt (checksum mismatch)"),
     ("hdfra-rt", ["bus-load", "--major-period-ms", "nan"], 2, "argument --major-period-ms: 'nan'"),
     ("hdfra-rt", ["bus-load", "--substeps", "1e3"], 2, "'1e3' is not an integer"),
+    ("hdfra-rt", ["bench", "--section", "loop", "--cycles", "-5"], 2, "argument --cycles: -5 is out of range"),
+    ("hdfra-hil", ["model-info", "--set", "plant.arm.link3_length_m=100"], 2,
+     "actuator 2 cannot hold the arm at rest"),
+    ("hdfra-hil", ["run", "--set", "controller.schedule.substeps=3"], 2,
+     "is not a whole number of the plant's integrator steps"),
+    ("hdfra-hil", ["plant", "--bus", "virtual:x", "--substeps", "3"], 2,
+     "is not a whole number of the plant's integrator steps"),
 ]
 
 
@@ -123,3 +130,26 @@ def test_bad_input_is_one_line_error(tool, argv, code, needle, files, capsys):
 def test_there_are_at_least_forty_cases_across_both_tools():
     assert len(CASES) >= 40
     assert {tool for tool, *_ in CASES} == {"hdfra-rt", "hdfra-hil"}
+
+
+ENV_CASES = [
+    ({"HDFRA_TRAJECTORY": "1/0;0;0"}, "HDFRA_TRAJECTORY '1/0': the position is not a finite real number"),
+    ({"HDFRA_TRAJECTORY": "2*sin(t);0;0"}, "HDFRA_TRAJECTORY: joint 1 reaches"),
+    ({"HDFRA_REFERENCE_S": "abc"}, "HDFRA_REFERENCE_S='abc': not a number of seconds"),
+    ({"HDFRA_REFERENCE_S": "1e9"}, "HDFRA_REFERENCE_S='1e9': must be within"),
+    ({"HDFRA_BOOT_TIMEOUT_S": "nan"}, "HDFRA_BOOT_TIMEOUT_S='nan': must be within"),
+]
+
+
+@pytest.mark.parametrize("env, needle", ENV_CASES, ids=[next(iter(e)) + "=" + next(iter(e.values())) for e, _ in ENV_CASES])
+def test_the_deployed_controllers_environment_is_checked_like_its_options(env, needle, capsys, monkeypatch):
+    """`hdfra-rt run` with the controller worker takes its reference and boot wait from
+    the environment (systemd's EnvironmentFile): the same one-line rule."""
+    from hdfra_rt.config.controller import DEFAULT_CONTROLLER_FILE
+
+    monkeypatch.setenv("HDFRA_REFERENCE_S", "5")
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    rc, _out, err = run_cli("hdfra-rt", ["run", "--bus", "virtual:cli-env", "--config", str(DEFAULT_CONTROLLER_FILE),
+                                         "--duration", "0.1", "--progress", "off"], capsys)
+    assert_one_line_error(rc, err, 2, needle)
