@@ -50,8 +50,8 @@ def test_time_pattern_gives_one_log_per_start():
 
 
 def test_a_stopped_table5_keeps_every_finished_case(tmp_path, capsys, monkeypatch):
-    """Stopped (Ctrl-C) while its third case runs: the two finished cases are on disk,
-    JSON and plots, and the --json file holds them, marked incomplete."""
+    """Stopped (Ctrl-C) while its second case runs: the finished case is on disk, JSON
+    and plots, and the --json file holds it, marked incomplete."""
     import hil.commands.table5 as table5
 
     real = table5.run_case
@@ -59,7 +59,7 @@ def test_a_stopped_table5_keeps_every_finished_case(tmp_path, capsys, monkeypatc
 
     def run_case(ctl, scen, **kw):
         calls.append((ctl, scen))
-        if len(calls) == 3:
+        if len(calls) == 2:
             raise KeyboardInterrupt
         return real(ctl, scen, **kw)
 
@@ -68,12 +68,12 @@ def test_a_stopped_table5_keeps_every_finished_case(tmp_path, capsys, monkeypatc
     rc, _o, err = run_cli("hdfra-hil", ["table5", "--duration", "1.1", "--out", str(out), "--json",
                                         str(tmp_path / "t5.json"), "--no-progress"], capsys)
     assert rc == 130, err
-    for ctl in ("cc", "adrc"):
-        case = json.loads((out / f"case_{ctl}_paper-nominal.json").read_text())
-        assert case["controller"] == ctl and len(case["metrics"]["rmse_ss_rad"]) == 3
+    case = json.loads((out / "case_cc_paper-nominal.json").read_text())
+    assert case["controller"] == "cc" and len(case["metrics"]["rmse_ss_rad"]) == 3
+    assert not (out / "case_adrc_paper-nominal.json").exists()
     assert (out / "tracking_paper-nominal.png").read_bytes()[:4] == b"\x89PNG"
     doc = json.loads((tmp_path / "t5.json").read_text())
-    assert doc["complete"] is False and [r["controller"] for r in doc["runs"]] == ["cc", "adrc"]
+    assert doc["complete"] is False and [r["controller"] for r in doc["runs"]] == ["cc"]
 
 
 def test_hil_run_keeps_the_controller_loops_timing_log(tmp_path, capsys):
