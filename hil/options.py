@@ -63,8 +63,8 @@ def check_substep(plant, substep_s: float, key: str, source: str = "--set") -> N
     step = plant["integrator.step_s"]
     ratio = substep_s / step
     if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-6:
-        raise ConfigError(source, key, f"the controller's substep {substep_s * 1e3:.6g} ms is not a whole number "
-                                        f"of the plant's integrator steps (integrator.step_s = {step:g} s)")
+        raise ConfigError(source, key, f"the controller's substep {substep_s * 1e3:.6g} ms is not a whole multiple "
+                                        f"of the plant's integrator step (integrator.step_s = {step:g} s)")
 
 
 def add_duration(p: argparse.ArgumentParser) -> None:

@@ -110,9 +110,9 @@ CASES = [
     ("hdfra-hil", ["model-info", "--set", "plant.arm.link3_length_m=100"], 2,
      "actuator 2 cannot hold the arm at rest"),
     ("hdfra-hil", ["run", "--set", "controller.schedule.substeps=3"], 2,
-     "is not a whole number of the plant's integrator steps"),
+     "is not a whole multiple of the plant's integrator step"),
     ("hdfra-hil", ["plant", "--bus", "virtual:x", "--substeps", "3"], 2,
-     "is not a whole number of the plant's integrator steps"),
+     "is not a whole multiple of the plant's integrator step"),
 ]
 
 
