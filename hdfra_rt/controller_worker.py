@@ -14,18 +14,37 @@ point after that (status CTRL_NO_REFERENCE).
 """
 from __future__ import annotations
 
+import math
 import os
+import time
 
 from .errors import DeviceError, UserError
 
 
-def make_controller_worker(bus, config, schedule):
+def _env_seconds(name: str, default: float, lo: float, hi: float) -> float:
+    text = os.environ.get(name)
+    if text is None:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        raise UserError(f"{name}={text!r}: not a number of seconds") from None
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise UserError(f"{name}={text!r}: must be within [{lo:g}, {hi:g}] s")
+    return value
+
+
+def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_status=None,
+                           boot_status_every_s=10.0):
+    """boot_timeout_s: the boot wait of commissioning (None: HDFRA_BOOT_TIMEOUT_S, else
+    bus.boot_timeout_s; 0: forever); boot_status(line) gets commissioning's status line (the
+    nodes still missing) at most every boot_status_every_s meanwhile."""
     from .can.bus import CanBus
     from .can.codec import ControllerCodec
     from .config.controller import load_controller_config
     from .core.controllers import make_controller
     from .node import ControllerNode
-    from .reference import paper_reference_table
+    from .reference import check_joint_limits, paper_reference_table
     from .safety.supervisor import Supervisor
 
     cfg = load_controller_config(config)
@@ -34,20 +53,41 @@ def make_controller_worker(bus, config, schedule):
                         f"differ from the loop's (--major-period-ms/--substeps)")
     if not isinstance(bus, CanBus):
         raise DeviceError("the controller worker needs an hdfra_rt.can.bus.CanBus")
-    seconds = float(os.environ.get("HDFRA_REFERENCE_S", "3600"))
-    table = paper_reference_table(os.environ.get("HDFRA_TRAJECTORY"), seconds, cfg.substep_s)
+    profile = cfg.bus.profile()
+    codec = ControllerCodec(profile, bus=cfg.bus)
+    seconds = _env_seconds("HDFRA_REFERENCE_S", 3600.0, 1.0, 9000.0)
+    safety = Supervisor(codec=codec, major_period_s=cfg.major_period_s, substeps=cfg.substeps,
+                        current_limit_a=cfg["limits.valve_current_max_a"])
+    try:
+        table = paper_reference_table(os.environ.get("HDFRA_TRAJECTORY"), seconds, cfg.substep_s)
+        sc = safety.config
+        check_joint_limits(table, cfg.substep_s, sc["limits.position_min_rad"], sc["limits.position_max_rad"],
+                           sc["limits.velocity_max_rad_s"], f"limits.* of {sc.source}")
+    except UserError as exc:
+        # the reference of the deployed controller comes from the environment
+        raise UserError(str(exc).replace("--trajectory", "HDFRA_TRAJECTORY", 1)) from None
     ctrl = make_controller("cc", cfg)
     ctrl.set_reference(table, cfg.substep_s)
     from .commissioning.sdo import commission
 
-    profile = cfg.bus.profile()
-    codec = ControllerCodec(profile, bus=cfg.bus)
     bus_schedule = profile.schedule(cfg.major_period_s, cfg.substeps)
     node = ControllerNode(bus, ctrl, bus_schedule, codec)
-    node.attach_supervisor(Supervisor(codec=codec, major_period_s=cfg.major_period_s, substeps=cfg.substeps,
-                                      current_limit_a=cfg["limits.valve_current_max_a"]))
+    node.attach_supervisor(safety)
+    # the boot wait: --boot-timeout, else HDFRA_BOOT_TIMEOUT_S, else bus.boot_timeout_s (0: forever)
+    if boot_timeout_s is None:
+        boot_timeout_s = _env_seconds("HDFRA_BOOT_TIMEOUT_S", cfg.bus["boot_timeout_s"], 0.0, 86400.0)
+    progress = None
+    if boot_status is not None:
+        last = [-math.inf]
+
+        def progress(line: str) -> None:       # commissioning's status line every second
+            now = time.monotonic()
+            if now - last[0] >= boot_status_every_s:
+                last[0] = now
+                boot_status(line)
     # every device checked and configured over SDO, then NMT START (nothing is started if
-    # any device fails: a one-line CommissioningError, exit 2)
-    commission(bus, cfg, profile, schedule=bus_schedule)
+    # any device fails: a one-line CommissioningError, exit 2; nodes that never came: exit 3)
+    commission(bus, cfg, profile, schedule=bus_schedule, progress=progress,
+               boot_timeout_s=math.inf if boot_timeout_s == 0 else boot_timeout_s)
     node.send_heartbeat()
     return node

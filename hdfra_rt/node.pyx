@@ -31,7 +31,7 @@ from hdfra_rt.can.codec cimport ControllerCodec, RX_OK, CODEC_MAX_DLC, S_CONTROL
 from hdfra_rt.core.controllers cimport Controller
 from hdfra_rt.safety.supervisor cimport Supervisor, SAFETY_TRIPPED
 
-from .errors import DeviceError
+from .errors import NotReadyError
 
 REJECT_REASONS = ("unknown_id", "wrong_dlc", "bad_crc", "repeated_counter", "counter_jump", "out_of_range")
 
@@ -296,15 +296,23 @@ cdef class ControllerNode:
         return True
 
     # ------------------------------------------------------------------ boot
-    def boot(self, nodes_timeout_s=5.0, node_names=None):
-        """Wait for every device's heartbeat, NMT START all, enable the valves."""
-        deadline = time.perf_counter() + nodes_timeout_s
+    def boot(self, nodes_timeout_s=5.0, node_names=None, status=None, status_every_s=10.0):
+        """Wait for every device's heartbeat, NMT START all, enable the valves.
+        nodes_timeout_s 0: wait forever; status(missing names, waited s) is called every
+        status_every_s while waiting."""
+        t0 = time.perf_counter()
+        deadline = t0 + nodes_timeout_s if nodes_timeout_s > 0 else float("inf")
+        next_status = t0 + status_every_s
         wanted = set(node_names or [n for n in self.codec.node_names if n != "Controller"])
         seen = set()
         while seen != wanted:
-            if time.perf_counter() > deadline:
-                raise DeviceError(f"no boot-up heartbeat within {nodes_timeout_s:g} s from: "
-                                  + ", ".join(sorted(wanted - seen)))
+            now = time.perf_counter()
+            if now > deadline:
+                raise NotReadyError(f"no boot-up heartbeat within {nodes_timeout_s:g} s (--boot-timeout) from: "
+                                    + ", ".join(sorted(wanted - seen)))
+            if status is not None and now >= next_status:
+                next_status += status_every_s
+                status(sorted(wanted - seen), now - t0)
             msg = self.bus.recv(0.05)
             if msg is None:
                 continue
@@ -367,6 +375,7 @@ cdef class ControllerNode:
         sup.inp.substep = self.k % 240
         sup.inp.fresh_mask = self.meas.fresh_mask
         sup.inp.ctrl_status = status
+        self._safety_demand(sup)
         with nogil:
             state = sup.check(&self.meas, &self.cmd)
         if state == SAFETY_TRIPPED:
@@ -381,6 +390,19 @@ cdef class ControllerNode:
                 for name, values in sup.safe_frames():
                     if self.codec.frame_id(name) != self.id_nmt:
                         self.send_named(name, values)
+
+    cdef void _safety_demand(self, Supervisor sup):
+        """The controller's position demand for the following-error rule: its TD output,
+        computed at the latest SRS substep (or at activation)."""
+        cdef long lag
+        if self.k_active < 0:
+            sup.set_demand(NULL, NULL, 0.0)
+            return
+        lag = (self.k - self.ctrl.sch.srs_substep) % self.substeps
+        if lag < 0:
+            lag += self.substeps
+        sup.set_demand(self.ctrl.diag.xd, self.ctrl.diag.xd_dot,
+                       max(self.k - lag, self.k_active) * self.substep_s)
 
     def _meas_dict(self):
         return {"joint_pos_rad": [self.meas.joint_pos_rad[j] for j in range(3)],

@@ -210,7 +210,7 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
         injector = None
         status_any = _steps_compiled(devices, plant, ctrl, scenario, h, n, loss, out, progress)
     else:
-        injector = _device_injector(fault_list, scenario.seed, h, ctrl_cfg.substeps)
+        injector = _device_injector(fault_list, scenario.seed, h, ctrl_cfg.substeps, devices.profile)
         status_any = _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, progress)
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     t = np.arange(1, n + 1) * h
@@ -243,11 +243,11 @@ def direct_faults(faults, profile=None) -> list:
     return out
 
 
-def _device_injector(faults, seed, h, substeps):
+def _device_injector(faults, seed, h, substeps, profile=None):
     from .faults import DEVICE_KINDS, FaultInjector
 
     device = [f for f in faults if f.kind in DEVICE_KINDS]
-    return FaultInjector(device, seed, substep_s=h, major_substeps=substeps) if device else None
+    return FaultInjector(device, seed, profile=profile, substep_s=h, major_substeps=substeps) if device else None
 
 
 class _Outputs:

@@ -3,7 +3,9 @@ validation into (plant params, controller config)."""
 from __future__ import annotations
 
 import argparse
+import os
 
+from hdfra_rt.cli_types import number, seed
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.config.schema import parse_set_option
 from hdfra_rt.errors import ConfigError, UserError
@@ -31,11 +33,11 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="set_", metavar="KEY=VALUE", action="append", default=[],
                    help="override a parameter: plant.<key> (e.g. plant.bulk_modulus=4.9e8) or "
                         "controller.<key> (e.g. controller.srs.k1=0.4); repeatable")
-    p.add_argument("--seed", type=int, default=0, help="seed of the disturbance and sensor noise (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the disturbance and sensor noise (default 0)")
     p.add_argument("--out", metavar="DIR", help="write plots (PNG) and data (.npz) here")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--capture", metavar="PATH", help="candump .log capture of every frame (bus transports)")
-    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+    p.add_argument("--rt-priority", type=number(1, 99, integer=True), default=None, metavar="N",
                    help="SCHED_FIFO priority of the controller loop (realtime mode)")
 
 
@@ -67,7 +69,34 @@ def load_configs(args: argparse.Namespace):
         ctrl_over["controller.bus.profile"] = name
     plant = load_plant_params(args.plant, plant_over)
     ctrl = load_controller_config(args.config, ctrl_over)
+    check_substep(plant, ctrl.substep_s, "schedule.major_period_s / schedule.substeps")
     return plant, ctrl
+
+
+def check_substep(plant, substep_s: float, key: str, source: str = "--set") -> None:
+    """The plant advances by whole integrator steps per substep (one SYNC)."""
+    step = plant["integrator.step_s"]
+    ratio = substep_s / step
+    if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-6:
+        raise ConfigError(source, key, f"the controller's substep {substep_s * 1e3:.6g} ms is not a whole multiple "
+                                        f"of the plant's integrator step (integrator.step_s = {step:g} s)")
+
+
+def add_duration(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=number(1.0, 3600.0, lo_open=True, unit="s"), default=None, metavar="S",
+                   help="simulated seconds, in (1, 3600] (default 10)")
+
+
+def check_capture(path: str | None) -> None:
+    """The capture format follows the suffix (python-can's writers); refuse others now."""
+    if not path:
+        return
+    from can.io.logger import MESSAGE_WRITERS
+
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix not in MESSAGE_WRITERS:
+        raise UserError(f"--capture {path}: unknown capture format {suffix or '(no suffix)'!r}; "
+                        f"use one of {', '.join(sorted(MESSAGE_WRITERS))}")
 
 
 def check_duration(value: float | None) -> float | None:
@@ -79,4 +108,5 @@ def check_duration(value: float | None) -> float | None:
     return value
 
 
-__all__ = ["add_common", "load_configs", "split_overrides", "check_duration", "ConfigError"]
+__all__ = ["add_common", "add_duration", "load_configs", "split_overrides", "check_duration", "check_capture",
+           "ConfigError"]

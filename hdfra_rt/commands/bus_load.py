@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 
 from ..cli_common import write_json
+from ..cli_outputs import check_outputs
+from ..cli_types import number
 from ..errors import UserError
 
 
@@ -18,11 +20,11 @@ def add_subparser(subparsers) -> None:
                     "worst-case bus load with bit stuffing at 1 Mbit/s and 500 kbit/s (and at "
                     "--bitrate), then the same totals of every profile side by side.",
     )
-    p.add_argument("--bitrate", type=int, default=None, metavar="N",
+    p.add_argument("--bitrate", type=number(integer=True), default=None, metavar="N",
                    help="also report the load at N bit/s")
-    p.add_argument("--major-period-ms", type=float, default=None, metavar="MS",
+    p.add_argument("--major-period-ms", type=number(0.1, 1000.0, unit="ms"), default=None, metavar="MS",
                    help="major cycle period in ms (default 10)")
-    p.add_argument("--substeps", type=int, default=None, metavar="N",
+    p.add_argument("--substeps", type=number(1, 100, integer=True), default=None, metavar="N",
                    help="fast substeps per major cycle (default 10)")
     p.add_argument("--bus-profile", default=None, metavar="NAME",
                    help="bus profile (default: the configuration's [bus] profile, cia)")
@@ -39,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.bitrate is not None and not 10_000 <= args.bitrate <= 8_000_000:
         raise UserError(f"--bitrate {args.bitrate}: expected 10000..8000000 bit/s")
+    check_outputs({"--json": args.json}, inputs={"--config": args.config})
     cfg = load_controller_config(args.config)
     major = cfg.major_period_s if args.major_period_ms is None else args.major_period_ms / 1000.0
     substeps = cfg.substeps if args.substeps is None else args.substeps

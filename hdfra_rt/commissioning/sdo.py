@@ -65,6 +65,8 @@ class CommissioningError(UserError):
     def __init__(self, message: str, *, kind: str, node: str | None = None, node_id: int | None = None,
                  index: int | None = None, sub: int | None = None, abort_code: int | None = None):
         super().__init__(message)
+        # nodes that never came may come on a later start (systemd restarts on 3, not on 2)
+        self.exit_code = 3 if kind == "boot_timeout" else 2
         self.kind = kind
         self.node = node
         self.node_id = node_id

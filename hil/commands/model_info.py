@@ -44,7 +44,10 @@ def load_params(args: argparse.Namespace, allow_paper: bool = False):
 
 
 def run(args: argparse.Namespace) -> int:
+    from hdfra_rt.cli_outputs import check_outputs
+
     params = load_params(args, allow_paper=True)
+    check_outputs({"--json": args.json}, inputs={"--plant": args.plant})
     from hil.plant.info import format_paper_text, format_text, model_info, paper_model_info
 
     if getattr(params, "kind", "physical") == "paper":

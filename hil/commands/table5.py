@@ -11,6 +11,9 @@ and every controller over the full window with the arm at rest on the reference
 With `--plant paper` (the paper's own model) it runs the paper's window and formulas
 (hil/paper_mode.py, JSON "paper_mode") and, unless `--no-diagnosis`, says which element of
 the printed scheme fails, how, and the measurement (hil/paper_diagnosis.py).
+Each case's result is saved as soon as it finishes (``case_<ctrl>_<scenario>.json`` and
+its scenario's plots in the output folder, and the --json file with the runs so far,
+``"complete": false``): a run stopped half-way keeps every finished case.
 """
 from __future__ import annotations
 
@@ -19,9 +22,11 @@ import os
 import sys
 
 from hdfra_rt.cli_common import write_json
+from hdfra_rt.cli_outputs import check_outputs
+from hdfra_rt.errors import UserError
 
 from ..harness import run_case
-from ..options import add_common, check_duration, load_configs, split_overrides
+from ..options import add_common, add_duration, check_capture, check_duration, load_configs, split_overrides
 from ..progress import Progress
 from ..report import check_bars, format_bars, format_table, paper_json, plot_results
 
@@ -32,7 +37,7 @@ REST_SCENARIOS = ("paper-nominal-rest", "paper-disturbed-rest")
 def add_subparser(subparsers) -> None:
     p = subparsers.add_parser("table5", help="the paper's Table 5: CC vs ADRC vs PID, nominal and disturbed")
     p.add_argument("--json", metavar="PATH", help="write {'runs': [...], 'paper': {...}, ...} ('-' = stdout)")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default 10)")
+    add_duration(p)
     p.add_argument("--no-diagnosis", action="store_true",
                    help="--plant paper: skip the runs that say which printed element fails")
     p.add_argument("--six-cases", action="store_true",
@@ -65,8 +70,13 @@ def run(args: argparse.Namespace) -> int:
     plant, ctrl = load_configs(args)
     duration = check_duration(args.duration)
     out_dir = args.out or os.path.join("out", "table5")
+    check_capture(args.capture)
+    if args.capture and args.transport == "direct":
+        raise UserError("--capture needs a bus transport (virtual or socketcan)")
+    check_outputs({"--json": args.json, "--capture": args.capture}, {"--out": out_dir},
+                  inputs={"--config": args.config, "--plant": args.plant})
     plan = case_plan(plant, ctrl, args)
-    runs, results, extra = [], {}, []
+    runs, results, extra, plots_by_scenario = [], {}, [], {}
     bar = Progress("table5", total=len(plan), enabled=not args.no_progress)
     on_bus = args.transport != "direct"
     dbc = None
@@ -93,11 +103,13 @@ def run(args: argparse.Namespace) -> int:
         if i < 6:
             runs.append(result.summary)
             results[(scen, ctl)] = result
+            plots_by_scenario[scen] = _save_case(scen, ctl, result, results, runs, out_dir, args.json)
         else:
             extra.append(result.summary)
+            write_json(os.path.join(out_dir, f"case_{name}_{scen}.json"), result.summary, "--out")
     bar.close()
     reports = _timing_reports(runs + extra, out_dir) if on_bus else []
-    plots = plot_results(results, out_dir)
+    plots = [p for paths in plots_by_scenario.values() for p in paths]
     stream = sys.stderr if args.json == "-" else sys.stdout
     if getattr(plant, "kind", "physical") == "paper":
         doc, text = _paper_mode(runs, plant, args, duration)
@@ -111,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
             doc.update(more)
             text.append(_format_fair(more))
     doc["plots"] = plots
+    doc["complete"] = True
     write_json(args.json, doc)
     for block in text:
         print(block, file=stream)
@@ -201,6 +214,17 @@ def _format_fair(doc: dict) -> str:
         lines.append(f"{r['scenario']:<18}{name:<14}{f3(r['rmse_ss_rad'], 1e4):<31}{f3(r['iater_ss'], 1e3):<31}"
                      + (f"{f3(f['rmse_rad'], 1e4):<31}{f3(f['iater'], 1e3):<31}" if f else ""))
     return "\n".join(lines)
+
+
+def _save_case(scen: str, ctl: str, result, results: dict, runs: list[dict], out_dir: str,
+               json_path: str | None) -> list[str]:
+    """Keep a finished case: its JSON, its scenario's plots with every case finished so
+    far, and the --json file with the runs so far. Returns the scenario's plots."""
+    write_json(os.path.join(out_dir, f"case_{ctl}_{scen}.json"), result.summary, "--out")
+    plots = plot_results({k: r for k, r in results.items() if k[0] == scen}, out_dir)
+    if json_path and json_path != "-":
+        write_json(json_path, {"runs": runs, "paper": paper_json(), "complete": False})
+    return plots
 
 
 def _timing_reports(runs: list[dict], out_dir: str) -> list[str]:
