@@ -28,6 +28,7 @@ revision below the minimum, a failed check, a node that never appeared.
 """
 from __future__ import annotations
 
+import math
 import struct
 import sys
 import threading
@@ -117,6 +118,7 @@ class SdoLink:
         if self.capture is not None:
             self.network.listeners.append(self._capture_rx)
         self.notifier = None
+        self.last_probe_t = -math.inf                           # the last boot probe sent
         self._heartbeats: dict[int, tuple[int, float]] = {}     # node id -> (state, time)
         self.booted: set[int] = set()                           # node ids whose boot-up was seen
         self._hb_event = threading.Event()
@@ -178,11 +180,23 @@ class SdoLink:
             self.network.add_node(node)
         return self.network[node_id]
 
+    def _fresh(self, node_id: int):
+        """The node's SDO client with no stale answer waiting: transfers are one at a time,
+        so anything queued before a request is the late answer of an earlier one (a boot
+        probe's), which canopen would take for this transfer's."""
+        sdo = self.node(node_id).sdo
+        wait = self.last_probe_t + self.sdo_timeout_s - time.monotonic()
+        if wait > 0:                          # a probe's answer may still be on its way
+            time.sleep(wait)
+        while not sdo.responses.empty():
+            sdo.responses.get_nowait()
+        return sdo
+
     def upload(self, node_id: int, index: int, sub: int) -> bytes:
-        return bytes(self.node(node_id).sdo.upload(index, sub))
+        return bytes(self._fresh(node_id).upload(index, sub))
 
     def download(self, node_id: int, index: int, sub: int, data: bytes) -> None:
-        self.node(node_id).sdo.download(index, sub, data)
+        self._fresh(node_id).download(index, sub, data)
 
     def send(self, can_id: int, data: bytes) -> None:
         self.network.send_message(can_id, data)
@@ -196,6 +210,7 @@ class SdoLink:
         (any answer, even an abort, proves the node is there)."""
         from canopen.sdo.constants import REQUEST_UPLOAD
 
+        self.last_probe_t = time.monotonic()
         self.send(0x600 + node_id, struct.pack("<BHB4x", REQUEST_UPLOAD, 0x1000, 0))
 
     # -- heartbeats

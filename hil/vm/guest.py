@@ -219,7 +219,8 @@ class CaptureCheck:
 
 def check_capture(path: str | os.PathLike, profile=None) -> CaptureCheck:
     """Check a ``candump -L`` capture against a bus profile's DBC (``profile``: a
-    ``BusProfile`` as configured, or a name; None: the default), two independent ways:
+    ``BusProfile`` as configured, or a name set up as the packaged configuration's [bus]
+    does; None: the packaged configuration's profile), two independent ways:
 
     * ``cantools decode`` must know every frame (no "Unknown frame id");
     * the project's ``Codec`` (every endpoint, E2E state per message, in capture order)
@@ -229,9 +230,10 @@ def check_capture(path: str | os.PathLike, profile=None) -> CaptureCheck:
     import tempfile
 
     from hdfra_rt.can.codec import RX_OK, Codec
-    from hdfra_rt.can.profile import load_profile
+    from hdfra_rt.can.profile import BusProfile
+    from hdfra_rt.config.controller import load_controller_config
 
-    prof = load_profile(profile)
+    prof = profile if isinstance(profile, BusProfile) else load_controller_config().bus.profile(profile)
     frames = read_candump_log(path)
     res = CaptureCheck(frames=len(frames))
     with tempfile.TemporaryDirectory(prefix="hdfra-dbc-") as tmp:

@@ -178,7 +178,7 @@ class CanopenDevice:
             od = self._od(index, sub)
         except KeyError:
             raise SdoAbortedError(ABORT_NO_OBJECT) from None
-        if not od.pdo_mappable:
+        if not od.pdo_mappable and not index < 0x20:      # CiA 301 dummy entries (data types) map
             raise SdoAbortedError(ABORT_NOT_MAPPABLE)
         if bits != len(od):
             raise SdoAbortedError(ABORT_INCOMPATIBLE)

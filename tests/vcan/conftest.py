@@ -70,9 +70,10 @@ def on_socketcan(bus_spec) -> bool:
 
 @pytest.fixture(scope="session")
 def db():
-    from hdfra_rt.can.dbc import load_dbc
+    """The hdfra-e2e database: the back-to-back bus tests reused from tests/can pin it."""
+    from hdfra_rt.can.profile import load_profile
 
-    return load_dbc()
+    return load_profile("hdfra-e2e").db
 
 
 @pytest.fixture(scope="session")

@@ -3,7 +3,8 @@ simulator as its own process (`hdfra-hil plant --bus socketcan:vcan0`), the cont
 node in this one, lockstep; candump captures the bus meanwhile. The metrics agree with
 the same case over python-can's virtual bus within 10 %, and the capture decodes with
 cantools with every counter and CRC valid. No timing assertions: emulated time means
-nothing."""
+nothing. The packaged configuration's bus profile (cia): the devices are commissioned over
+SDO on vcan0 first."""
 from __future__ import annotations
 
 import pytest
