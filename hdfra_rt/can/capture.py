@@ -4,10 +4,16 @@ Writes every frame given to it with python-can's ``can.Logger``: the format foll
 suffix (``.log`` = candump text, which ``cantools decode can_dbc/hdfra.dbc`` reads from
 stdin; ``.asc``, ``.blf``, ``.csv``, ``.mf4`` also work). Usable standalone or as the
 ``capture=`` of ``open_bus``.
+
+For the compiled frame I/O (hdfra_rt/can/frameio.pyx) the hot path only appends to a
+preallocated ``CaptureRing``; ``RingCaptureThread`` (``start_ring_capture``) drains that
+ring into a ``CaptureWriter`` from an ordinary thread, so formatting and disk writes
+never run in the loop.
 """
 from __future__ import annotations
 
 import os
+import threading
 from typing import Iterable
 
 import can
@@ -60,3 +66,69 @@ def write_capture(path: str | os.PathLike, frames: Iterable, channel: str = "vca
                 ts, fid, data = f
                 w.write_frame(fid, data, ts)
         return w.frames
+
+
+class RingCaptureThread(threading.Thread):
+    """Drains a ``CaptureRing`` into a ``CaptureWriter`` every ``interval_s`` (a
+    SCHED_OTHER thread: it takes the GIL, the loop that fills the ring does not need
+    it). ``stop()`` drains what is left, closes the writer and returns the frames
+    written. Entries the ring had no room for are counted by the FrameIO
+    (``capture_dropped``), never waited for."""
+
+    def __init__(self, ring, writer: CaptureWriter, interval_s: float = 0.05):
+        super().__init__(name="hdfra-capture", daemon=True)
+        self.ring = ring
+        self.writer = writer
+        self.interval_s = interval_s
+        self._halt = threading.Event()
+        self.frames = 0
+        self.error: BaseException | None = None
+
+    def flush(self) -> int:
+        from .frameio import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, DIRECTION_RX
+
+        entries = self.ring.take()
+        for e in entries:
+            cid = int(e["can_id"])
+            n = min(int(e["len"]), 8)
+            ext = bool(cid & CAN_EFF_FLAG)
+            remote = bool(cid & CAN_RTR_FLAG)
+            self.writer.write(can.Message(
+                timestamp=int(e["t_ns"]) * 1e-9, arbitration_id=cid & (0x1FFFFFFF if ext else 0x7FF),
+                is_extended_id=ext, is_remote_frame=remote, is_error_frame=bool(cid & CAN_ERR_FLAG),
+                dlc=n, data=b"" if remote else bytes(e["data"][:n]), is_rx=int(e["direction"]) == DIRECTION_RX,
+                channel=self.writer.channel))
+        self.frames += len(entries)
+        return len(entries)
+
+    def run(self) -> None:
+        try:
+            while not self._halt.wait(self.interval_s):
+                self.flush()
+        except BaseException as exc:  # noqa: BLE001 - a full disk must not stop the loop
+            self.error = exc
+
+    def stop(self) -> int:
+        self._halt.set()
+        if self.is_alive():
+            self.join(timeout=5.0)
+        try:
+            if self.error is None:
+                self.flush()
+        finally:
+            self.writer.close()
+        return self.frames
+
+
+def start_ring_capture(frame_io, path_or_writer, capacity: int = 1 << 14, interval_s: float = 0.05,
+                       channel: str = "vcan0") -> RingCaptureThread:
+    """Give ``frame_io`` a capture ring and start the thread that writes it to
+    ``path_or_writer`` (a path: candump ``.log`` etc. by suffix, or a CaptureWriter)."""
+    from .frameio import CaptureRing
+
+    writer = path_or_writer if hasattr(path_or_writer, "write") else CaptureWriter(path_or_writer, channel)
+    ring = CaptureRing(capacity)
+    frame_io.attach_capture(ring)
+    thread = RingCaptureThread(ring, writer, interval_s)
+    thread.start()
+    return thread
