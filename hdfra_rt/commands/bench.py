@@ -1,4 +1,5 @@
-"""`hdfra-rt bench [--json PATH] [--section codec|core|loop ...] [--quick]`.
+"""`hdfra-rt bench [--json PATH] [--section codec|core|loop ...] [--quick]`
+[--repeat N] [--bus unixcan|socketcan:IFACE|virtual] [--compare-python-path]`.
 
 Aggregates the benchmark sections, each provided by a function imported lazily:
 codec: hdfra_rt.bench_codec.run_codec_bench(), core: hdfra_rt.bench_core.run_core_bench(),
@@ -16,6 +17,7 @@ import traceback
 from typing import Any
 
 from ..cli_common import write_json
+from ..errors import UserError
 
 SECTIONS = {
     "codec": ("hdfra_rt.bench_codec", "run_codec_bench"),
@@ -43,6 +45,19 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--no-mlock", action="store_true", help="do not mlockall")
     g.add_argument("--require-rt", action="store_true", help="fail if the RT settings are not permitted")
     g.add_argument("--timing-log", metavar="PATH", help="also write the loop's timing log")
+    g.add_argument("--repeat", type=int, default=1, metavar="N",
+                   help="run the loop bench N times (each with its cyclictest); report each run and the median")
+    g.add_argument("--bus", default="unixcan", metavar="SPEC",
+                   help="unixcan (default: a private local pair), socketcan:IFACE (e.g. vcan0 in the guest) "
+                        "or virtual[:CHANNEL] (python-can path only)")
+    g.add_argument("--path", choices=("raw", "python-can"), default=None,
+                   help="the controller endpoint's frame I/O (default: raw on a socket, python-can on virtual)")
+    g.add_argument("--compare-python-path", action="store_true",
+                   help="also run the same worker over the python-can path in each repeat; "
+                        "loop.python_path_p999_ratio = its compute p99.9 / the raw path's")
+    g.add_argument("--loop-worker", choices=("frame-replay", "python-replay"), default="frame-replay",
+                   help="frame-replay: the compiled worker on the frame I/O interface (default); "
+                        "python-replay: the Python worker on python-can messages")
     p.set_defaults(func=run)
 
 
@@ -77,6 +92,12 @@ def run_section(name: str, args: argparse.Namespace) -> dict:
             "timing_log": args.timing_log,
             "mlock": not args.no_mlock,
             "require_rt": args.require_rt,
+            "bus": args.bus,
+            "path": args.path,
+            "repeat": args.repeat,
+            "compare_python_path": args.compare_python_path,
+            "worker": args.loop_worker,
+            "log": lambda text: print(text, file=sys.stderr, flush=True),
         }
     try:
         result = _call(fn, **kwargs)
@@ -115,34 +136,79 @@ def _row(label: str, s: dict) -> str:
 
 
 def _print_loop(r: dict) -> None:
+    runs = r.get("runs") or [r]
+    if len(runs) > 1:
+        for i, run in enumerate(runs):
+            print(f"  run {i + 1}/{len(runs)}:")
+            _print_one_loop(run, "    ")
+        m = r["median"]
+        print(f"  median of {len(runs)}: compute p99.9 {m['compute_p999_us']:.2f} us, overruns "
+              f"{m['overruns_per_10k']:g} / 10,000, wake p99 {m['wake_p99_us']:.2f} us / cyclictest p99 "
+              + ("-" if m["cyclictest_p99_us"] is None else f"{m['cyclictest_p99_us']:g} us")
+              + ("" if m["p99_ratio"] is None else f" (ratio {m['p99_ratio']:.4f})"))
+    else:
+        _print_one_loop(r, "  ")
+    t = r.get("targets_median") or {}
+    if t:
+        print("  targets (median): compute p99.9 <= 100 us: " + _yes(t.get("compute_p999_le_100us"))
+              + "; overruns <= 1 / 10,000: " + _yes(t.get("overruns_le_1_per_10k"))
+              + "; wake p99 / cyclictest p99 <= 1: " + _yes(t.get("p99_ratio_le_1")))
+    py = r.get("python_path")
+    if py:
+        pm = py["median"]
+        print(f"  python-can path, same worker ({pm['runs']} run(s)):")
+        for i, run in enumerate(py["runs"]):
+            print(f"   run {i + 1}:")
+            _print_one_loop(run, "    ")
+        print(f"  python-can / raw, p99.9 (medians): compute {r['python_path_p999_ratio']}, "
+              f"bus drained {r['python_path_drain_p999_ratio']}, cycle busy {r['python_path_busy_p999_ratio']}")
+
+
+def _yes(v) -> str:
+    return "n/a" if v is None else ("met" if v else "NOT met")
+
+
+def _print_one_loop(r: dict, ind: str) -> None:
     ra = r.get("rt_applied", {})
-    print(f"  {r['cycles']} cycles of {r['period_us']} us, spin {r['spin_us']} us, worker "
-          f"{r.get('worker', 'synthetic')}; SCHED_FIFO {ra.get('sched_fifo') or 'no'}, cpu {ra.get('affinity') or 'any'}, "
+    print(f"{ind}{r['cycles']} cycles of {r['period_us']} us, spin {r['spin_us']} us, worker "
+          f"{r.get('worker', 'synthetic')} over {r.get('bus', 'virtual')} ({r.get('path', 'python-can')} path); "
+          f"SCHED_FIFO {ra.get('sched_fifo') or 'no'}, cpu {ra.get('affinity') or 'any'}, "
           f"mlockall {'yes' if ra.get('mlockall') else 'no'}")
     for w in ra.get("warnings") or []:
-        print(f"  warning: {w}")
-    print(f"  {'[us]':<22}{'p50':>9}{'p99':>9}{'p99.9':>9}{'max':>9}")
-    print(_row("wake latency", r["wake_latency_us"]))
-    print(_row("timer latency", r["timer_latency_us"]))
-    print(_row("bus drained", r["drain_us"]))
-    print(_row("compute", r["compute_us"]))
-    print(_row("cycle busy", r["busy_cycle_us"]))
-    print(_row("period jitter", r["period_jitter_us"]))
+        print(f"{ind}warning: {w}")
+    print(f"{ind}{'[us]':<22}{'p50':>9}{'p99':>9}{'p99.9':>9}{'max':>9}")
+    print(ind + _row("wake latency", r["wake_latency_us"])[2:])
+    print(ind + _row("timer latency", r["timer_latency_us"])[2:])
+    print(ind + _row("bus drained", r["drain_us"])[2:])
+    print(ind + _row("compute", r["compute_us"])[2:])
+    print(ind + _row("cycle busy", r["busy_cycle_us"])[2:])
+    print(ind + _row("period jitter", r["period_jitter_us"])[2:])
     ct = r.get("cyclictest") or {}
     if ct.get("p99") is not None:
-        print(_row("cyclictest", ct))
-    print(f"  overruns {r['overruns']} (skipped {r['skipped_periods']}), records lost {r['records_lost']}")
-    print(f"  compute p99.9 = {100 * r['compute_p999_fraction_of_period']:.2f} % of the substep (target <= 10 %)")
+        print(ind + _row("cyclictest", ct)[2:])
+    print(f"{ind}overruns {r['overruns']} (skipped {r['skipped_periods']}), records lost {r['records_lost']}")
+    fio = r.get("frame_io")
+    if fio:
+        print(f"{ind}frames: tx {fio['tx_frames']} (buffer full {fio['tx_buffer_full']}, errors {fio['tx_errors']}), "
+              f"rx {fio['rx_frames']} (error frames {fio['rx_error_frames']}, kernel drops {fio['rx_kernel_drops']})")
+    print(f"{ind}compute p99.9 = {100 * r['compute_p999_fraction_of_period']:.2f} % of the substep (target <= 10 %)")
     if r.get("p99_ratio") is not None:
-        print(f"  p99 ratio (ours / cyclictest) = {r['p99_ratio']:.4f} (target <= 1); "
+        print(f"{ind}p99 ratio (ours / cyclictest) = {r['p99_ratio']:.4f} (target <= 1); "
               f"timer-only ratio {r.get('timer_p99_ratio')}")
     elif ct.get("available") is False:
-        print("  cyclictest not installed (apt-get install rt-tests): p99 ratio n/a")
+        print(f"{ind}cyclictest not installed (apt-get install rt-tests): p99 ratio n/a")
     elif ct.get("error"):
-        print(f"  cyclictest failed: {ct['error']}")
+        print(f"{ind}cyclictest failed: {ct['error']}")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.repeat < 1:
+        raise UserError(f"--repeat {args.repeat}: must be >= 1")
+    if args.bus.split(":", 1)[0] not in ("unixcan", "socketcan", "virtual") or \
+            (args.bus.startswith("socketcan") and ":" not in args.bus):
+        raise UserError(f"--bus {args.bus}: expected unixcan, socketcan:IFACE or virtual[:CHANNEL]")
+    if args.compare_python_path and (args.bus.startswith("virtual") or args.path == "python-can"):
+        raise UserError("--compare-python-path needs the raw path: --bus unixcan or socketcan:IFACE")
     names = args.section or list(SECTIONS)
     results: dict[str, Any] = {}
     for name in dict.fromkeys(names):

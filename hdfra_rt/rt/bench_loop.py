@@ -1,18 +1,33 @@
-"""Loop bench: a 1 ms loop for a fixed number of cycles on a python-can virtual bus,
-wake latency / compute percentiles, and cyclictest (rt-tests) in the same command with
-the same interval and priority when it is installed.
+"""Loop bench: a 1 ms loop for a fixed number of cycles, wake latency / drain / compute
+percentiles, and cyclictest (rt-tests) in the same command with the same interval and
+priority when it is installed; ``repeat`` runs and their median.
 
-The default worker runs the full controller step (ControllerReplayWorker: SYNC, drain,
+The worker runs the full controller step through the frame I/O interface
+(hdfra_rt/can/frameio.pyx): ``FrameReplayWorker`` (bench_worker.pyx): SYNC out, drain,
 the compiled CC on a recorded measurement sequence, the setpoint frame through the
-compiled codec); worker_factory(schedule, bus, plant_bus) -> worker replaces it, e.g.
-default_worker_factory(busy_us) for the SyntheticWorker (SYNC + drain + ~busy_us of
-compiled work + one setpoint frame + a 3-frame plant echo).
+compiled codec, and a stand-in plant endpoint on the same bus answering each SYNC with 3
+frames. The bus (``bus``):
+
+* ``unixcan`` (default): a private unixcan pair (hdfra_rt/can/interfaces/unixcan.py), the
+  local transport between processes of a host without kernel CAN;
+* ``socketcan:IFACE``: two sockets on a kernel interface (vcan0 in ``python -m hil.vm``);
+* ``virtual[:CHANNEL]``: python-can's in-process bus (python-can path only: no socket).
+
+``path``: ``raw`` (struct can_frame on the socket's fd, no GIL) or ``python-can`` (the same
+worker, the controller's endpoint through python-can, the GIL taken inside each I/O
+call). ``compare_python_path`` runs both in each repeat: ``python_path_p999_ratio`` =
+python-can compute p99.9 / raw compute p99.9 (medians over the repeats), with the drain
+and cycle-busy ratios beside it. ``worker="python-replay"`` runs today's Python worker
+(ControllerReplayWorker: python-can messages and Python glue under the GIL) instead;
+``worker_factory(schedule, bus, plant_bus)`` plugs any worker on a virtual bus.
 """
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
+import sys
 from typing import Any, Callable
 
 import numpy as np
@@ -23,6 +38,10 @@ from .runtime import Runtime
 from .schedule import Schedule
 
 BENCH_CHANNEL = "hdfra-bench-loop"
+#: issue 15's targets, judged on the median of the repeats
+TARGET_COMPUTE_P999_US = 100.0
+TARGET_OVERRUNS_PER_10K = 1.0
+TARGET_P99_RATIO = 1.0
 
 
 def _pick(s: dict) -> dict:
@@ -158,9 +177,13 @@ class ControllerReplayWorker:
         self.ctrl.step_arrays(r["pos"][k], r["pa"][k], r["pb"][k], r["strain"][k], int(r["fresh"][k]), self.out)
         self.cmd.set(self.out)
         _status, data = self.codec.encode_setpoints_py(self.cmd)
+        t_done = time.monotonic_ns()
         self.bus.send(self.can.Message(arbitration_id=self.codec.frame_id("ValveSetpoints"), data=data,
                                        is_extended_id=False))
-        return StepResult(2, got, 0, t_drained, time.monotonic_ns(), 0)
+        # the stand-in plant reads what it was sent (a socket's queue is bounded)
+        while self.plant.recv(timeout=0) is not None:
+            pass
+        return StepResult(2, got, 0, t_drained, t_done, 0)
 
 
 def controller_worker_factory(cycles: int) -> Callable[[Schedule, Any, Any], Any]:
@@ -170,39 +193,87 @@ def controller_worker_factory(cycles: int) -> Callable[[Schedule, Any, Any], Any
     return make
 
 
-def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: float = 150.0,
-                   cpu: int | None = None, period_us: int = 1000, substeps: int = 10,
-                   busy_us: float = 8.0, worker_factory: Callable[..., Any] | None = None,
-                   cyclictest: bool = True, timing_log: str | None = None, mlock: bool = True,
-                   require_rt: bool = False, progress: bool = False,
-                   warn: Callable[[str], None] | None = None) -> dict:
-    """Run the loop bench; returns the `loop` section of `hdfra-rt bench`."""
-    import can
+def _bench_ids() -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(ids the controller's endpoint receives, ids the stand-in plant receives)."""
+    from ..can.dbc import load_dbc
+    from .bench_worker import ECHO_FRAMES
 
-    schedule = Schedule(major_period_ns=period_us * 1000 * substeps, substeps=substeps,
-                        spin_ns=int(round(spin_us * 1000)))
-    settings = RtSettings(priority=priority, cpu=cpu, mlock=mlock, require_rt=require_rt)
-    factory = worker_factory or controller_worker_factory(cycles)
-    bus = can.Bus(interface="virtual", channel=BENCH_CHANNEL, receive_own_messages=False)
-    plant = can.Bus(interface="virtual", channel=BENCH_CHANNEL, receive_own_messages=False)
-    try:
-        rt = Runtime(schedule, lambda s: factory(s, bus, plant), settings=settings,
-                     timing_log=timing_log, max_cycles=cycles, keep_records=True,
-                     progress=progress, warn=warn,
-                     extra_header={"bench": {"cycles": cycles, "busy_us": busy_us}})
-        result = rt.run()
-    finally:
-        bus.shutdown()
-        plant.shutdown()
+    db = load_dbc()
+    fid = lambda name: db.get_message_by_name(name).frame_id  # noqa: E731
+    return tuple(fid(n) for n in ECHO_FRAMES), (fid("Sync"), fid("ValveSetpoints"))
+
+
+class _BenchBus:
+    """The two endpoints of one bench run (controller, stand-in plant) and their FrameIOs."""
+
+    def __init__(self, bus: str, path: str):
+        import can
+
+        kind = bus.split(":", 1)[0]
+        if kind not in ("unixcan", "socketcan", "virtual"):
+            raise ValueError(f"bench bus {bus!r}: expected unixcan, socketcan:IFACE or virtual[:CHANNEL]")
+        if path == "raw" and kind == "virtual":
+            raise ValueError("the raw path needs a socket: --bus unixcan or socketcan:IFACE")
+        self.spec = bus
+        self.kind = kind
+        self.path = path
+        self.dir = None
+        ctrl_ids, plant_ids = _bench_ids()
+        if kind == "unixcan":
+            from ..can.interfaces.unixcan import make_bus_dir, open_pair
+
+            self.dir = make_bus_dir("hdfra-bench-")
+            self.ctrl, self.plant = open_pair(self.dir, ("controller", "plant"))
+        elif kind == "socketcan":
+            from ..can.bus import open_bus
+
+            self.ctrl = open_bus(bus, rx_ids=ctrl_ids).bus     # kernel filters on each socket
+            self.plant = open_bus(bus, rx_ids=plant_ids).bus
+        else:
+            channel = bus.split(":", 1)[1] if ":" in bus else BENCH_CHANNEL
+            self.ctrl = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+            self.plant = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        self.ctrl_ids, self.plant_ids = ctrl_ids, plant_ids
+        self.ctrl_io = self.plant_io = None
+
+    def frame_ios(self):
+        from ..can.frameio import PythonCanFrameIO, RawFrameIO, open_frame_io
+
+        ctrl_cls = RawFrameIO if self.path == "raw" else PythonCanFrameIO
+        self.ctrl_io = ctrl_cls(self.ctrl, rx_ids=self.ctrl_ids)
+        # the stand-in plant is scaffolding: the fastest path the bus offers, in both variants
+        self.plant_io = open_frame_io(self.plant, rx_ids=self.plant_ids)
+        return self.ctrl_io, self.plant_io
+
+    def close(self) -> None:
+        for b in (self.ctrl, self.plant):
+            try:
+                b.shutdown()
+            except Exception:  # noqa: BLE001 - cleanup
+                pass
+        if self.dir:
+            shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _one_run(schedule, settings, cycles, make_worker, timing_log, progress, warn, extra):
+    rt = Runtime(schedule, make_worker, settings=settings, timing_log=timing_log, max_cycles=cycles,
+                 keep_records=True, progress=progress, warn=warn, extra_header={"bench": extra})
+    result = rt.run()
     rec = result.records_array
     header = {"schedule": schedule.as_dict(), "start_ns": None, "footer": None}
-    a = analyze(header, rec)
+    return result, analyze(header, rec), rt.worker
+
+
+def _figures(result, a, period_us, spin_us, busy_us, priority, cpu, worker_name, bus, path, timing_log,
+             frame_io=None) -> dict:
     out: dict[str, Any] = {
-        "cycles": int(len(rec)),
+        "cycles": int(a["records"]),
         "period_us": period_us,
         "spin_us": spin_us,
         "busy_us": busy_us,
-        "worker": "controller (CC replay)" if worker_factory is None else "custom",
+        "worker": worker_name,
+        "bus": bus,
+        "path": path,
         "priority": priority,
         "cpu": cpu,
         "rt_applied": {"sched_fifo": result.rt["sched_fifo_priority"], "affinity": result.rt["affinity"],
@@ -214,6 +285,7 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
         "busy_cycle_us": _pick(a["busy_us"]),
         "period_jitter_us": _pick(a["period_jitter_us"]),
         "overruns": a["overruns"]["count"],
+        "overruns_per_10k": round(1e4 * a["overruns"]["count"] / max(1, a["records"]), 3),
         "skipped_periods": a["overruns"]["skipped_periods"],
         "records_lost": result.records_lost,
         "frames": a["frames"],
@@ -222,20 +294,159 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
         "cyclictest_p99_us": None,
         "p99_ratio": None,
     }
-    if cyclictest:
-        ct = run_cyclictest(cycles, period_us, priority if result.rt["sched_fifo_priority"] else None,
-                            cpu, mlock)
+    if frame_io is not None:
+        out["frame_io"] = frame_io.counters()
+    return out
+
+
+def _with_cyclictest(out: dict, ct: dict | None) -> None:
+    if ct is None:
+        out["cyclictest"] = {"available": None, "skipped": True}
+    else:
         out["cyclictest"] = ct
         if ct.get("p99") is not None:
             out["cyclictest_p99_us"] = ct["p99"]
             # cyclictest reports whole microseconds; a 0 bucket means "< 1 us"
             out["p99_ratio"] = round(out["wake_latency_us"]["p99"] / max(ct["p99"], 1.0), 5)
             out["timer_p99_ratio"] = round(out["timer_latency_us"]["p99"] / max(ct["p99"], 1.0), 5)
-    else:
-        out["cyclictest"] = {"available": None, "skipped": True}
     out["targets"] = {
         "p99_ratio_le_1": None if out["p99_ratio"] is None else out["p99_ratio"] <= 1.0,
         "compute_p999_le_10pct": out["compute_p999_fraction_of_period"] <= 0.10,
         "no_overruns": out["overruns"] == 0,
     }
+
+
+def _median(values):
+    vals = [v for v in values if v is not None]
+    return float(np.median(vals)) if vals else None
+
+
+def summarize_runs(runs: list[dict]) -> dict:
+    """Per-figure medians over the repeats (each figure on its own)."""
+    return {
+        "runs": len(runs),
+        "compute_p999_us": _median([r["compute_us"]["p999"] for r in runs]),
+        "compute_p99_us": _median([r["compute_us"]["p99"] for r in runs]),
+        "drain_p999_us": _median([r["drain_us"]["p999"] for r in runs]),
+        "busy_p999_us": _median([r["busy_cycle_us"]["p999"] for r in runs]),
+        "wake_p99_us": _median([r["wake_latency_us"]["p99"] for r in runs]),
+        "cyclictest_p99_us": _median([r["cyclictest_p99_us"] for r in runs]),
+        "p99_ratio": _median([r["p99_ratio"] for r in runs]),
+        "overruns": _median([r["overruns"] for r in runs]),
+        "overruns_per_10k": _median([r["overruns_per_10k"] for r in runs]),
+    }
+
+
+def _median_targets(m: dict) -> dict:
+    return {
+        "compute_p999_le_100us": None if m["compute_p999_us"] is None
+        else m["compute_p999_us"] <= TARGET_COMPUTE_P999_US,
+        "overruns_le_1_per_10k": m["overruns_per_10k"] <= TARGET_OVERRUNS_PER_10K,
+        "p99_ratio_le_1": None if m["p99_ratio"] is None else m["p99_ratio"] <= TARGET_P99_RATIO,
+    }
+
+
+def _ratio(a, b):
+    return round(a / b, 3) if a is not None and b else None
+
+
+def _log_path(timing_log: str | None, repeat: int, i: int, tag: str) -> str | None:
+    if not timing_log:
+        return None
+    if repeat == 1 and not tag:
+        return timing_log
+    root, ext = os.path.splitext(timing_log)
+    return f"{root}-run{i + 1}{tag}{ext or '.htl'}"
+
+
+def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: float = 150.0,
+                   cpu: int | None = None, period_us: int = 1000, substeps: int = 10,
+                   busy_us: float = 8.0, worker_factory: Callable[..., Any] | None = None,
+                   cyclictest: bool = True, timing_log: str | None = None, mlock: bool = True,
+                   require_rt: bool = False, progress: bool = False,
+                   warn: Callable[[str], None] | None = None, bus: str = "unixcan",
+                   path: str | None = None, repeat: int = 1, compare_python_path: bool = False,
+                   worker: str = "frame-replay", log: Callable[[str], None] | None = None) -> dict:
+    """Run the loop bench; returns the `loop` section of `hdfra-rt bench`.
+
+    The top-level keys are those of one run (the run with the median compute p99.9);
+    ``runs`` holds every run, ``median`` the per-figure medians, ``targets_median``
+    issue 15's targets on them; with ``compare_python_path`` also ``python_path``
+    (its runs and medians) and the ratios."""
+    import can
+
+    if repeat < 1:
+        raise ValueError("repeat must be >= 1")
+    if worker not in ("frame-replay", "python-replay"):
+        raise ValueError(f"worker {worker!r}: expected frame-replay or python-replay")
+    say = log or (lambda text: None)
+    schedule = Schedule(major_period_ns=period_us * 1000 * substeps, substeps=substeps,
+                        spin_ns=int(round(spin_us * 1000)))
+    settings = RtSettings(priority=priority, cpu=cpu, mlock=mlock, require_rt=require_rt)
+    if path is None:
+        path = "python-can" if bus.split(":", 1)[0] == "virtual" or worker == "python-replay" else "raw"
+    paths = [path] + (["python-can"] if compare_python_path and path != "python-can" else [])
+    if compare_python_path and path == "python-can":
+        raise ValueError("--compare-python-path compares against the raw path: it needs a socket bus "
+                         "(unixcan or socketcan:IFACE)")
+    runs: dict[str, list[dict]] = {p: [] for p in paths}
+    for i in range(repeat):
+        ct = None
+        for p in paths:
+            tag = "" if p == path else "-python"
+            log_path = _log_path(timing_log, repeat, i, tag)
+            say(f"loop run {i + 1}/{repeat}: {cycles} cycles, {worker} over {bus} ({p} path)")
+            if worker_factory is not None:
+                b = can.Bus(interface="virtual", channel=BENCH_CHANNEL, receive_own_messages=False)
+                pb = can.Bus(interface="virtual", channel=BENCH_CHANNEL, receive_own_messages=False)
+                try:
+                    result, a, _w = _one_run(schedule, settings, cycles, lambda s: worker_factory(s, b, pb),
+                                             log_path, progress, warn, {"cycles": cycles, "busy_us": busy_us})
+                finally:
+                    b.shutdown()
+                    pb.shutdown()
+                runs[p].append(_figures(result, a, period_us, spin_us, busy_us, priority, cpu, "custom",
+                                        "virtual", "python-can", log_path))
+            else:
+                bb = _BenchBus(bus, p)
+                try:
+                    if worker == "frame-replay":
+                        from .bench_worker import FrameReplayWorker
+
+                        ctrl_io, plant_io = bb.frame_ios()
+                        make = lambda s: FrameReplayWorker(ctrl_io, plant_io, cycles)  # noqa: E731
+                        name = "controller (CC replay, frame I/O)"
+                    else:
+                        ctrl_io = None
+                        make = lambda s: ControllerReplayWorker(bb.ctrl, bb.plant, cycles)  # noqa: E731
+                        name = "controller (CC replay, Python worker)"
+                    result, a, _w = _one_run(schedule, settings, cycles, make, log_path, progress, warn,
+                                             {"cycles": cycles, "bus": bus, "path": p, "worker": worker})
+                    runs[p].append(_figures(result, a, period_us, spin_us, busy_us, priority, cpu, name, bus, p,
+                                            log_path, ctrl_io))
+                finally:
+                    bb.close()
+            if cyclictest and ct is None:
+                say(f"cyclictest {i + 1}/{repeat}: {cycles} cycles of {period_us} us")
+                ct = run_cyclictest(cycles, period_us,
+                                    priority if result.rt["sched_fifo_priority"] else None, cpu, mlock)
+            _with_cyclictest(runs[p][-1], ct)
+    main = runs[path]
+    order = sorted(range(len(main)), key=lambda k: main[k]["compute_us"]["p999"])
+    out = dict(main[order[len(order) // 2]])
+    out["repeat"] = repeat
+    out["median_run"] = order[len(order) // 2]
+    out["runs"] = main
+    out["median"] = summarize_runs(main)
+    out["targets_median"] = _median_targets(out["median"])
+    if compare_python_path:
+        py = runs["python-can"]
+        pm = summarize_runs(py)
+        out["python_path"] = {"runs": py, "median": pm, "targets_median": _median_targets(pm)}
+        m = out["median"]
+        out["python_path_p999_ratio"] = _ratio(pm["compute_p999_us"], m["compute_p999_us"])
+        out["python_path_drain_p999_ratio"] = _ratio(pm["drain_p999_us"], m["drain_p999_us"])
+        out["python_path_busy_p999_ratio"] = _ratio(pm["busy_p999_us"], m["busy_p999_us"])
+        out["python_path_p999_ratio_by_run"] = [
+            _ratio(q["compute_us"]["p999"], r["compute_us"]["p999"]) for q, r in zip(py, main)]
     return out

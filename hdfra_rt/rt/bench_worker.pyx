@@ -1,5 +1,17 @@
 # cython: language_level=3
-"""SyntheticWorker: a compiled cycle worker doing representative work.
+"""Compiled cycle workers of the loop bench (and the `run --worker synthetic` bring-up).
+
+FrameReplayWorker: the loop bench's worker. Per substep, all without the GIL on the raw
+path: SYNC out, the frames received since the last substep drained (FrameIO.recv_batch),
+the compiled composite controller stepped on the next measurement of a recorded
+sequence, its ValveSetpoints frame encoded by the compiled codec and sent. The bench's
+stand-in devices (EchoNode: a second FrameIO endpoint on the same bus, in a thread of
+its own that holds no GIL and runs SCHED_OTHER like the log writer) answer every SYNC
+with 3 frames, as devices would, so the loop's records hold the controller's work only.
+Given a PythonCanFrameIO the worker runs the same code over python-can (the GIL taken
+inside each I/O call): --compare-python-path.
+
+SyntheticWorker: a compiled cycle worker doing representative work.
 
 Per substep: send SYNC (0x080, 1-byte counter) and drain the bus with recv(timeout=0)
 (GIL held: python-can), then a compiled busy computation of about busy_us without the
@@ -12,9 +24,14 @@ It is also the worked example of a compiled worker for the lead: cimport CycleWo
 and TimingRecord from hdfra_rt/rt/loop.pxd, override substep().
 """
 from libc.math cimport sin, cos
-from libc.stdint cimport int64_t, uint16_t
+from libc.stdint cimport int64_t, uint8_t, uint16_t, uint32_t, uint64_t
+from libc.string cimport memset
 
 from hdfra_rt.rt.loop cimport CycleWorker, TimingRecord, Clock
+from hdfra_rt.can.frameio cimport FrameIO, CanFrame, FRAMEIO_RX_BATCH
+from hdfra_rt.can.codec cimport ControllerCodec
+from hdfra_rt.core.controllers cimport Controller
+from hdfra_rt.io_types cimport Measurement, Command
 
 SYNC_ID = 0x080
 NMT_ID = 0x000
@@ -163,3 +180,177 @@ cdef class SyntheticWorker(CycleWorker):
     def progress_fields(self):
         return {"tx": str(self.total_sent), "rx": str(self.total_received),
                 "bus errors": str(self.errors)}
+
+
+ECHO_FRAMES = ("PressureJ1", "PressureJ2", "PressureJ3")
+
+
+cdef class EchoNode:
+    """Stand-in devices for the loop bench: answer each SYNC with the echo frames, in a
+    thread of their own (``run``), without the GIL on a raw FrameIO."""
+    cdef FrameIO io
+    cdef CanFrame rx[FRAMEIO_RX_BATCH]
+    cdef CanFrame echo[8]
+    cdef int n_echo
+    cdef uint32_t sync_id
+    cdef int halt
+    cdef readonly long answered
+    cdef readonly long syncs
+    cdef object avoid_cpu
+
+    def __init__(self, FrameIO io not None, uint32_t sync_id, echo_ids, avoid_cpu=None):
+        cdef int i
+        self.io = io
+        self.sync_id = sync_id
+        self.avoid_cpu = avoid_cpu
+        memset(self.echo, 0, sizeof(self.echo))
+        self.n_echo = min(len(echo_ids), 8)
+        for i in range(self.n_echo):
+            self.echo[i].can_id = echo_ids[i]
+            self.echo[i].len = 6
+
+    def run(self):
+        from hdfra_rt.rt.timing_log import _demote_current_thread
+
+        _demote_current_thread(self.avoid_cpu)      # another node: not the loop's priority or CPU
+        with nogil:
+            self._serve()
+
+    cdef void _serve(self) noexcept nogil:
+        cdef int n, i
+        cdef bint saw_sync
+        while not self.halt:
+            if not self.io.wait_rx(20000000):        # 20 ms: re-check halt
+                continue
+            n = self.io.recv_batch(self.rx, FRAMEIO_RX_BATCH)
+            saw_sync = False
+            for i in range(n):
+                if self.rx[i].can_id == self.sync_id:
+                    saw_sync = True
+                    self.syncs += 1
+            if saw_sync:
+                self.answered += self.io.send_frames(self.echo, self.n_echo)
+
+    def stop(self):
+        self.halt = 1
+
+
+cdef class FrameReplayWorker(CycleWorker):
+    """See the module docstring. ``io``: the controller's FrameIO; ``plant_io``: the
+    stand-in plant's (None: no echo, e.g. a real bus with real devices would answer)."""
+    cdef FrameIO io
+    cdef Controller ctrl
+    cdef ControllerCodec codec
+    cdef double[:, ::1] pos
+    cdef double[:, ::1] pa
+    cdef double[:, ::1] pb
+    cdef double[:, ::1] strain
+    cdef unsigned int[::1] fresh
+    cdef Measurement meas
+    cdef Command cmd
+    cdef CanFrame rx[FRAMEIO_RX_BATCH]
+    cdef readonly EchoNode echo_node
+    cdef object echo_thread
+    cdef tuple _echo_ids
+    cdef uint32_t sync_id
+    cdef uint32_t setpoint_id
+    cdef long n
+    cdef readonly object recording
+    cdef readonly long total_sent
+    cdef readonly long total_received
+    cdef readonly int status_any
+    cdef readonly bint stopped
+
+    def __init__(self, FrameIO io not None, FrameIO plant_io=None, long cycles=10000, config=None):
+        from hdfra_rt.bench_core import synthetic_recording
+        from hdfra_rt.config.controller import load_controller_config
+        from hdfra_rt.core.controllers import make_controller
+        import numpy as np
+
+        cdef int i
+        cfg = config or load_controller_config()
+        rec = synthetic_recording(cfg, duration_s=min(cycles, 20_000) * cfg.substep_s + 0.02)
+        self.recording = rec
+        self.pos = np.ascontiguousarray(rec["pos"])
+        self.pa = np.ascontiguousarray(rec["pa"])
+        self.pb = np.ascontiguousarray(rec["pb"])
+        self.strain = np.ascontiguousarray(rec["strain"])
+        self.fresh = np.ascontiguousarray(rec["fresh"], dtype=np.uintc)
+        self.n = self.fresh.shape[0]
+        self.ctrl = make_controller("cc", cfg)
+        self.ctrl.set_reference(rec["table"], cfg.substep_s)
+        self.ctrl.activate(rec["meas0"])
+        self.codec = ControllerCodec()
+        self.io = io
+        self.sync_id = self.codec.frame_id("Sync")
+        self.setpoint_id = self.codec.frame_id("ValveSetpoints")
+        memset(&self.meas, 0, sizeof(Measurement))
+        memset(&self.cmd, 0, sizeof(Command))
+        self._echo_ids = tuple(self.codec.frame_id(name) for name in ECHO_FRAMES)
+        self.echo_node = EchoNode(plant_io, self.sync_id, self._echo_ids) if plant_io is not None else None
+
+    def attach(self, Clock clock, schedule):
+        import threading
+
+        CycleWorker.attach(self, clock, schedule)
+        if self.echo_node is not None and self.echo_thread is None:
+            self.echo_thread = threading.Thread(target=self.echo_node.run, name="hdfra-bench-devices",
+                                                daemon=True)
+            self.echo_thread.start()
+
+    @property
+    def echo_ids(self):
+        return self._echo_ids
+
+    @property
+    def controller_rx_ids(self):
+        """What the controller's endpoint must receive (kernel filters on SocketCAN)."""
+        return self.echo_ids
+
+    @property
+    def plant_rx_ids(self):
+        return (self.sync_id, self.setpoint_id)
+
+    cdef int substep(self, TimingRecord* rec) noexcept nogil:
+        cdef long k = <long>(rec.cycle % <uint64_t>self.n)
+        cdef uint8_t sync[1]
+        cdef uint8_t out[8]
+        cdef int got, sent, j
+        sync[0] = <uint8_t>(rec.cycle % 240 + 1)
+        sent = self.io.send(self.sync_id, sync, 1)
+        got = self.io.recv_batch(self.rx, FRAMEIO_RX_BATCH)
+        rec.t_drained_ns = self.clock.c_now_ns()
+        for j in range(3):
+            self.meas.joint_pos_rad[j] = self.pos[k, j]
+            self.meas.p_a_pa[j] = self.pa[k, j]
+            self.meas.p_b_pa[j] = self.pb[k, j]
+        self.meas.strain[0] = self.strain[k, 0]
+        self.meas.strain[1] = self.strain[k, 1]
+        self.meas.fresh_mask = self.fresh[k]
+        self.status_any |= self.ctrl.substep(&self.meas, &self.cmd)
+        self.codec.encode_command(&self.cmd, out)
+        rec.t_done_ns = self.clock.c_now_ns()
+        sent += self.io.send(self.setpoint_id, out, 8)
+        rec.frames_sent = <uint16_t>sent
+        rec.frames_received = <uint16_t>got
+        self.total_sent += sent
+        self.total_received += got
+        return 0
+
+    def safe_stop(self):
+        """Zero setpoints (the encoded ValveSetpoints of a zero command)."""
+        cdef uint8_t out[8]
+        cdef int j
+        if self.stopped:
+            return
+        self.stopped = True
+        for j in range(3):
+            self.cmd.valve_current_a[j] = 0.0
+        self.codec.encode_command(&self.cmd, out)
+        self.io.send(self.setpoint_id, out, 8)
+        if self.echo_thread is not None:
+            self.echo_node.stop()
+            self.echo_thread.join(2.0)
+
+    def progress_fields(self):
+        return {"tx": str(self.total_sent), "rx": str(self.total_received), "path": self.io.path}
