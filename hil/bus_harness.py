@@ -1,9 +1,11 @@
-"""The controller against the simulated arm over a CAN bus (`--transport virtual|socketcan`).
+"""The controller against the simulated arm over a CAN bus (`--transport virtual|socketcan|process`).
 
 virtual   the plant simulator runs in a thread of this process (python-can's virtual
           bus is in-process only), the controller node in the main thread;
 socketcan the plant simulator runs as its own process (`hdfra-hil plant`), the
-          controller in this one; both on a kernel interface (vcan0, can0).
+          controller in this one; both on a kernel interface (vcan0, can0);
+process   the same two processes over a unixcan pair (hosts without kernel CAN);
+          hil/transports/process.py starts, watches and stops the plant process.
 lockstep  the node sends SYNC k, waits for the frames the schedule says answer it, steps
           the controller, sends the setpoints; the plant advances one substep per SYNC.
 realtime  the node runs inside hdfra_rt.rt's fixed-step loop (absolute deadlines, timing
@@ -13,8 +15,7 @@ Metrics come from the plant's ground truth, never from what the controller belie
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
+import shutil
 import tempfile
 import time
 import uuid
@@ -57,18 +58,6 @@ class _Recorder:
                 self.progress(k / self.n)
 
 
-def _plant_process(spec: str, scenario, mode: str, seed: int, duration: float, truth_path: str,
-                   plant_file: str | None, plant_set: list[str], ctrl_cfg) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "hil", "plant", "--bus", spec, "--mode", mode, "--scenario", scenario.name,
-           "--seed", str(seed), "--duration", repr(duration), "--truth", truth_path,
-           "--substeps", str(ctrl_cfg.substeps), "--major-period-ms", repr(ctrl_cfg.major_period_s * 1e3)]
-    if plant_file:
-        cmd += ["--plant", plant_file]
-    for s in plant_set:
-        cmd += ["--set", s]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-
-
 def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str = "lockstep",
             plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, channel=None,
             capture=None, rt_priority=None, faults=None, progress=None, timing_log=None,
@@ -76,14 +65,43 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     plant_params = plant_params or load_plant_params()
     ctrl_cfg = ctrl_cfg or load_controller_config()
     duration = float(duration_s if duration_s is not None else scenario.duration_s)
-    h = ctrl_cfg.substep_s
-    n = int(round(duration / h))
     if transport == "virtual":
         spec = f"virtual:{channel or 'hdfra-' + uuid.uuid4().hex[:8]}"
     elif transport == "socketcan":
         spec = f"socketcan:{channel or 'vcan0'}"
+    elif transport == "process":
+        if channel:
+            raise UserError("--channel: the process transport makes its own private bus")
     else:
-        raise UserError(f"--transport {transport}: expected virtual or socketcan here")
+        raise UserError(f"--transport {transport}: expected virtual, socketcan or process here")
+    if transport != "virtual" and faults:
+        raise UserError("--fault: faults are injected by the in-process plant simulator; "
+                        f"use --transport virtual (not {transport})")
+    if transport == "virtual":
+        return _run_bus(controller, scenario, spec, None, transport, mode, plant_params, ctrl_cfg, trajectory,
+                        duration, capture, rt_priority, faults, progress, timing_log, plant_overrides, supervise)
+    # two processes: the plant's own, watched; SIGTERM here stops both cleanly (exit 143)
+    from .transports.process import process_bus, sigterm_as_exit
+
+    bus_dir = None
+    if transport == "process":
+        spec, plant_spec, bus_dir = process_bus()
+    else:
+        plant_spec = spec
+    try:
+        with sigterm_as_exit():
+            return _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_params, ctrl_cfg,
+                            trajectory, duration, capture, rt_priority, faults, progress, timing_log,
+                            plant_overrides, supervise)
+    finally:
+        if bus_dir:
+            shutil.rmtree(bus_dir, ignore_errors=True)
+
+
+def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_params, ctrl_cfg, trajectory,
+             duration, capture, rt_priority, faults, progress, timing_log, plant_overrides, supervise) -> RunResult:
+    h = ctrl_cfg.substep_s
+    n = int(round(duration / h))
 
     table = reference_table(trajectory or scenario.trajectory, duration + 2 * h, h)
     ctrl = make_controller(controller, ctrl_cfg)
@@ -105,7 +123,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
 
         injector = FaultInjector(faults, scenario.seed, substep_s=h, major_substeps=ctrl_cfg.substeps,
                                  on_kill_controller=lambda: node_box and node_box[0].kill())
-    # the plant: a thread here (virtual) or a process of its own (socketcan)
+    # the plant: a thread here (virtual) or a process of its own (socketcan, process)
     if transport == "virtual":
         # lockstep: the plant stops after the last SYNC; realtime: it runs until stopped
         sim = PlantSimulator(spec, plant_params, scenario, mode, scenario.seed,
@@ -115,12 +133,16 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
         sim.start()
         sim.ready.wait(5.0)
     else:
+        from .transports.process import PlantProcess, plant_command
+
         truth_path = os.path.join(tempfile.mkdtemp(prefix="hdfra-truth-"), "truth.npz")
-        proc = _plant_process(spec, scenario, mode, scenario.seed, duration + (h if mode == "lockstep" else 30.0),
-                              truth_path,
-                              getattr(plant_params, "source", None) if plant_params.source.endswith(".toml")
-                              and "default_plant" not in plant_params.source else None,
-                              plant_overrides or [], ctrl_cfg)
+        plant_file = getattr(plant_params, "source", None) if plant_params.source.endswith(".toml") \
+            and "default_plant" not in plant_params.source else None
+        proc = PlantProcess(plant_command(plant_spec, scenario.name, mode, scenario.seed,
+                                          duration + (h if mode == "lockstep" else 30.0), truth_path,
+                                          ctrl_cfg.substeps, ctrl_cfg.major_period_s, plant_file,
+                                          plant_overrides or []),
+                            rt_priority=_plant_priority(mode, rt_priority)).start()
     node = ControllerNode(bus, ctrl, schedule, codec, on_substep=rec)
     node_box.append(node)
     from hdfra_rt.safety.supervisor import Supervisor
@@ -130,20 +152,28 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     if supervise:               # off only for analysis runs (tests of the law under faults)
         node.attach_supervisor(supervisor)
     timing = None
+    completed = False
     wall0 = time.perf_counter()
     try:
-        try:
-            node.boot(BOOT_TIMEOUT_S if transport == "virtual" else 300.0)
-        except DeviceError:
-            if proc is not None and proc.poll() is not None:
-                raise DeviceError(f"the plant process exited: {proc.stderr.read().strip()[-500:]}") from None
-            raise
+        if proc is None:
+            node.boot(BOOT_TIMEOUT_S)
+        else:
+            _boot_beside(node, proc, 300.0)
         node.lockstep = mode == "lockstep"
         node.lockstep_timeout_s = 2.0 if transport == "virtual" else 30.0
         node.burst_gap_s = 0.005      # a floor: the node adapts it to the machine's speed
-        timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress)
+        try:
+            timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress,
+                               on_runtime=proc.stop_runtime_on_exit if proc is not None else None)
+        except UserError:
+            if proc is not None and proc.exited_early:
+                raise DeviceError(proc.exit_description()) from None
+            raise
+        completed = True
     finally:
-        node.safe_stop()
+        if proc is not None:
+            proc.expect_exit()
+        node.safe_stop()                # the plant still listens: the valves see the safe state
         wall = time.perf_counter() - wall0
         bus_stats = node.bus_stats()
         bus_stats["adapter"] = bus.stats.as_dict()
@@ -152,19 +182,45 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
             sim.stop()
             sim.join(10.0)
         if proc is not None:
-            try:
-                proc.wait(60.0)
-            except subprocess.TimeoutExpired:
-                proc.terminate()
-                proc.wait(10.0)
+            if completed:
+                proc.finish(60.0)       # it ends by itself when the SYNCs stop (truth saved)
+            else:
+                proc.stop()             # interrupted or failed: SIGTERM now (it still saves its truth)
     if sim is not None and sim.error is not None:
         raise RuntimeError(f"the plant simulator failed: {type(sim.error).__name__}: {sim.error}") from sim.error
-    truth = sim.ground_truth() if sim is not None else _load_truth(truth_path, proc)
+    try:
+        truth = sim.ground_truth() if sim is not None else _load_truth(truth_path, proc)
+    finally:
+        if proc is not None:
+            proc.cleanup()
     res = _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mode, table, truth, rec,
                               node, wall, bus_stats, schedule, timing)
     res.summary["safety"] = supervisor.results()
     res.summary["faults"] = _fault_results(injector, supervisor, timing, h, truth, sim)
     return res
+
+
+def _plant_priority(mode: str, rt_priority: int | None) -> int | None:
+    """Real time with a SCHED_FIFO controller: the plant process runs SCHED_FIFO too, just
+    below it (it must answer each SYNC within the controller's answer window)."""
+    if mode != "realtime" or not rt_priority:
+        return None
+    return max(1, int(rt_priority) - 10)
+
+
+def _boot_beside(node, proc, timeout_s: float) -> None:
+    """Boot the devices of a plant process, failing at once if that process dies (an
+    emulated guest needs tens of seconds just to start Python: hence the long timeout)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            node.boot(min(2.0, max(0.1, deadline - time.monotonic())))
+            return
+        except DeviceError:
+            if not proc.alive():
+                raise DeviceError(proc.exit_description()) from None
+            if time.monotonic() >= deadline:
+                raise
 
 
 def _fault_results(injector, supervisor, timing, h, truth, sim) -> list[dict]:
@@ -199,13 +255,12 @@ def _fault_results(injector, supervisor, timing, h, truth, sim) -> list[dict]:
 
 def _load_truth(path, proc) -> dict:
     if not path or not os.path.exists(path):
-        err = proc.stderr.read() if proc is not None and proc.stderr else ""
-        raise DeviceError(f"the plant process left no ground truth ({err.strip()[-300:]})")
+        raise DeviceError(f"the plant process left no ground truth ({proc.exit_description() if proc else ''})")
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
 
 
-def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress) -> dict:
+def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_runtime=None) -> dict:
     """The node inside hdfra_rt.rt's loop: absolute deadlines on the monotonic clock
     (realtime) or a simulated clock that never sleeps (lockstep). Either way the run
     leaves a timing log; its figures are returned (wall-clock ones only mean something
@@ -224,6 +279,8 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress) -> dic
     clock = rtloop.SimClock() if mode == "lockstep" else None
     rt = Runtime(sched, lambda _s: rtloop.PyWorkerAdapter(node), settings=settings, timing_log=path,
                  max_cycles=n, progress=False, clock=clock, install_signals=False)
+    if on_runtime is not None:
+        on_runtime(rt)                  # e.g. the plant process's watcher may stop it
     result = rt.run()
     if result.stop_reason != "done":
         raise UserError(f"the controller loop stopped early: {result.stop_reason}")

@@ -12,9 +12,10 @@ from .plant.params import PLANT_SCHEMA, load_plant_params, resolve_key
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--transport", choices=("direct", "virtual", "socketcan"), default="direct",
+    p.add_argument("--transport", choices=("direct", "virtual", "socketcan", "process"), default="direct",
                    help="direct: in-process, no bus; virtual: python-can virtual bus (threads); "
-                        "socketcan: a kernel CAN interface (separate processes)")
+                        "socketcan: a kernel CAN interface (separate processes); "
+                        "process: the plant in its own process over a local unixcan pair (no kernel CAN)")
     p.add_argument("--channel", default=None, help="bus channel (virtual: any name; socketcan: vcan0, can0)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: the plant advances one substep per SYNC; realtime: wall clock")

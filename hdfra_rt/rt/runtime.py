@@ -192,6 +192,14 @@ class Runtime:
         self.install_signals = install_signals
         self.loop: Any = None
         self.worker: Any = None
+        self._stop_requested = False
+
+    def request_stop(self) -> None:
+        """Stop the loop before its next cycle (any thread; before run() too: then the
+        loop stops at once). The run ends with stop_reason "request"."""
+        self._stop_requested = True
+        if self.loop is not None:
+            self.loop.request_stop()
 
     def header(self, applied: RtApplied, start_ns: int) -> dict:
         return {
@@ -243,6 +251,8 @@ class Runtime:
                 self.clock, worker, ring, self.schedule.substep_ns, self.schedule.substeps,
                 self.schedule.spin_ns, int(self.max_cycles or 0), duration_ns,
                 self.ring_policy == "block")
+            if self._stop_requested:
+                self.loop.request_stop()
             start_ns = self.clock.now_ns() + int(self.start_delay_s * 1e9)
             writer = TimingLogWriter(ring, self.timing_log, self.header(applied, start_ns),
                                      keep=self.keep_records, flush_interval_s=self.flush_interval_s,

@@ -1,0 +1,185 @@
+"""`--transport process`: the plant simulator in its own process over a unixcan pair.
+
+Lockstep gives the figures of the in-process virtual bus; the two processes start and
+stop together: SIGINT and SIGTERM to the controller stop both cleanly, and when either
+one is killed the other ends too (no orphan). No timing assertions beyond generous
+hang guards."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("hdfra_rt.can.frameio", reason="compiled frame I/O not built")
+from hil.harness import run_case  # noqa: E402
+from hil.transports.process import PlantProcess, plant_command, process_bus  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie waiting for a reaper counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _children(pid: int) -> list[tuple[int, str]]:
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as fh:
+                ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            if ppid == pid:
+                with open(f"/proc/{d}/cmdline", "rb") as fh:
+                    out.append((int(d), fh.read().replace(b"\0", b" ").decode(errors="replace")))
+        except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
+            continue
+    return out
+
+
+def _wait(cond, timeout: float) -> bool:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if cond():
+            return True
+        time.sleep(0.05)
+    return cond()
+
+
+def test_lockstep_over_process_gives_the_virtual_bus_figures():
+    a = run_case("cc", "paper-nominal", transport="process", duration_s=1.3)
+    b = run_case("cc", "paper-nominal", transport="virtual", duration_s=1.3)
+    ra, rb = a.summary["metrics"]["rmse_ss_rad"], b.summary["metrics"]["rmse_ss_rad"]
+    # the same frames in the same substeps give the same run, bit for bit; a frame that
+    # missed its substep's burst on a loaded machine (used one substep later) moves the
+    # figures a little: then within 10 %, as over vcan0 (tests/vcan/test_vcan_hil.py)
+    exact = all(r.summary["bus"]["missing_frames"] == r.summary["bus"]["late_frames"] == 0 for r in (a, b))
+    for j, (x, y) in enumerate(zip(ra, rb)):
+        assert abs(x - y) <= (1e-12 if exact else 0.10) * y, f"joint {j + 1}: process {x:.4e} vs virtual {y:.4e}"
+    assert a.summary["transport"] == "process" and not a.summary["safety"]["tripped"]
+
+
+# ------------------------------------------------------------------ the child process
+def test_plant_process_dies_with_its_parent(tmp_path):
+    """PR_SET_PDEATHSIG: the child gets SIGTERM when the process that started it dies,
+    even by SIGKILL."""
+    script = ("import sys, time; from hil.transports.process import PlantProcess; "
+              "p = PlantProcess([sys.executable, '-c', 'import time; time.sleep(60)']).start(); "
+              "print(p.pid, flush=True); time.sleep(60)")
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=ENV)
+    try:
+        child = int(parent.stdout.readline())
+        assert _alive(child)
+        parent.kill()
+        parent.wait(10)
+        assert _wait(lambda: not _alive(child), 10.0), "the child outlived its parent"
+    finally:
+        parent.kill()
+
+
+def test_plant_process_stop_and_early_exit():
+    calls = []
+
+    class Runtime:
+        def request_stop(self):
+            calls.append("stop")
+
+    p = PlantProcess([sys.executable, "-c", "import sys; sys.stderr.write('boom'); sys.exit(3)"],
+                     on_exit=calls.append).start()
+    p.stop_runtime_on_exit(Runtime())
+    assert _wait(lambda: len(calls) == 2, 10.0)
+    assert calls == ["stop", 3] and p.exited_early
+    assert p.exit_description() == "the plant process exited with status 3: boom"
+    p.cleanup()
+    q = PlantProcess([sys.executable, "-c", "import time; time.sleep(60)"]).start()
+    assert q.alive()
+    assert q.stop(grace_s=5.0) == -signal.SIGTERM and not q.exited_early
+    assert "SIGTERM" in q.exit_description()
+    q.cleanup()
+
+
+def test_plant_command_names_the_bus_and_the_run():
+    ctrl, plant, d = process_bus()
+    try:
+        assert ctrl == f"unixcan:{d},local=controller,peer=plant" and plant == f"unixcan:{d},local=plant,peer=controller"
+        argv = plant_command(plant, "paper-nominal", "realtime", 3, 12.0, "/tmp/t.npz", 10, 0.01, None, ["a=1"])
+        assert argv[1:4] == ["-m", "hil", "plant"] and argv[argv.index("--bus") + 1] == plant
+        assert argv[argv.index("--seed") + 1] == "3" and argv[-2:] == ["--set", "a=1"]
+    finally:
+        os.rmdir(d)
+
+
+# ------------------------------------------------------------------ the two processes
+class _Run:
+    """`hdfra-hil run --transport process --mode realtime` in a subprocess, until its
+    loop runs (the first progress line); then .ctrl and .plant are the two pids."""
+
+    def __init__(self):
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "hil", "run", "--transport", "process", "--mode", "realtime", "--controller",
+             "pid", "--scenario", "paper-nominal", "--duration", "60"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=str(ROOT))
+        self.err: list[str] = []
+        self.started = threading.Event()
+        threading.Thread(target=self._read, daemon=True).start()
+        ok = self.started.wait(120)
+        kids = [pid for pid, cmd in _children(self.proc.pid) if " hil plant " in cmd]
+        assert ok and kids, "".join(self.err)[-2000:]
+        self.ctrl, self.plant = self.proc.pid, kids[0]
+
+    def _read(self):
+        for line in self.proc.stderr:
+            self.err.append(line)
+            if "pid/paper-nominal:" in line:
+                self.started.set()
+
+    def finish(self, timeout=60.0) -> int:
+        try:
+            return self.proc.wait(timeout)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+            if _alive(self.plant):
+                os.kill(self.plant, signal.SIGKILL)
+
+    @property
+    def stderr(self) -> str:
+        return "".join(self.err)
+
+
+@pytest.mark.parametrize("signo, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_to_the_controller_stops_both_processes_cleanly(signo, code):
+    run = _Run()
+    run.proc.send_signal(signo)
+    rc = run.finish()
+    assert rc == code, run.stderr[-2000:]
+    assert "Traceback" not in run.stderr
+    assert _wait(lambda: not _alive(run.plant), 10.0), "the plant process was left running"
+
+
+def test_killing_the_plant_stops_the_controller_with_one_line():
+    run = _Run()
+    os.kill(run.plant, signal.SIGKILL)
+    rc = run.finish()
+    lines = [ln for ln in run.stderr.splitlines() if ln.startswith("error:")]
+    assert rc == 2 and lines == ["error: the plant process was killed by SIGKILL"], run.stderr[-2000:]
+    assert "Traceback" not in run.stderr
+
+
+def test_killing_the_controller_ends_the_plant():
+    run = _Run()
+    os.kill(run.ctrl, signal.SIGKILL)
+    run.proc.wait(10)
+    assert _wait(lambda: not _alive(run.plant), 15.0), "the plant process outlived the controller"
