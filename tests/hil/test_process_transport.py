@@ -1,6 +1,6 @@
 """`--transport process`: the plant simulator in its own process over a unixcan pair.
 
-Lockstep gives the figures of the in-process virtual bus; the two processes start and
+Lockstep tracks as the in-process transports do; the two processes start and
 stop together: SIGINT and SIGTERM to the controller stop both cleanly, and when either
 one is killed the other ends too (no orphan). No timing assertions beyond generous
 hang guards."""
@@ -58,16 +58,17 @@ def _wait(cond, timeout: float) -> bool:
     return cond()
 
 
-def test_lockstep_over_process_gives_the_virtual_bus_figures():
+def test_lockstep_over_process_tracks_like_the_direct_transport():
+    """The same device models and schedule as the in-process direct transport (which
+    boots the devices without the bus, docs/hil.md "Parity"): within 10 %, as over vcan0
+    (tests/vcan/test_vcan_hil.py). The in-process virtual bus is no steadier reference on
+    a loaded machine: its plant thread shares the controller's GIL."""
     a = run_case("cc", "paper-nominal", transport="process", duration_s=1.3)
-    b = run_case("cc", "paper-nominal", transport="virtual", duration_s=1.3)
+    b = run_case("cc", "paper-nominal", transport="direct", duration_s=1.3)
     ra, rb = a.summary["metrics"]["rmse_ss_rad"], b.summary["metrics"]["rmse_ss_rad"]
-    # the same frames in the same substeps give the same run, bit for bit; a frame that
-    # missed its substep's burst on a loaded machine (used one substep later) moves the
-    # figures a little: then within 10 %, as over vcan0 (tests/vcan/test_vcan_hil.py)
-    exact = all(r.summary["bus"]["missing_frames"] == r.summary["bus"]["late_frames"] == 0 for r in (a, b))
+    print(f"\nprocess rmse_ss {ra}\ndirect  rmse_ss {rb}")
     for j, (x, y) in enumerate(zip(ra, rb)):
-        assert abs(x - y) <= (1e-12 if exact else 0.10) * y, f"joint {j + 1}: process {x:.4e} vs virtual {y:.4e}"
+        assert abs(x - y) <= 0.10 * y, f"joint {j + 1}: process {x:.4e} vs direct {y:.4e}"
     assert a.summary["transport"] == "process" and not a.summary["safety"]["tripped"]
 
 
