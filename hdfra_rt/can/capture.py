@@ -85,19 +85,17 @@ class RingCaptureThread(threading.Thread):
         self.error: BaseException | None = None
 
     def flush(self) -> int:
-        from .frameio import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, DIRECTION_RX
+        from .canframe import unpack_frame
+        from .frameio import DIRECTION_RX
 
         entries = self.ring.take()
-        for e in entries:
-            cid = int(e["can_id"])
-            n = min(int(e["len"]), 8)
-            ext = bool(cid & CAN_EFF_FLAG)
-            remote = bool(cid & CAN_RTR_FLAG)
-            self.writer.write(can.Message(
-                timestamp=int(e["t_ns"]) * 1e-9, arbitration_id=cid & (0x1FFFFFFF if ext else 0x7FF),
-                is_extended_id=ext, is_remote_frame=remote, is_error_frame=bool(cid & CAN_ERR_FLAG),
-                dlc=n, data=b"" if remote else bytes(e["data"][:n]), is_rx=int(e["direction"]) == DIRECTION_RX,
-                channel=self.writer.channel))
+        raw = entries.tobytes()
+        size = entries.dtype.itemsize
+        at = entries.dtype.fields["can_id"][1]             # where the entry's struct can_frame starts
+        for i, e in enumerate(entries):
+            frame = raw[i * size + at:i * size + at + 16]
+            self.writer.write(unpack_frame(frame, int(e["t_ns"]) * 1e-9, self.writer.channel,
+                                           is_rx=int(e["direction"]) == DIRECTION_RX))
         self.frames += len(entries)
         return len(entries)
 

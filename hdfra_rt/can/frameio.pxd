@@ -85,6 +85,8 @@ cdef class FrameIO:
     # Send one data frame (can_id may carry CAN_EFF_FLAG/CAN_RTR_FLAG/CAN_ERR_FLAG).
     # 1 = queued, 0 = not sent (counted: tx_buffer_full or tx_errors). Never blocks.
     cdef int send(self, uint32_t can_id, const uint8_t* data, int dlc) noexcept nogil
+    # One prepared frame out (the implementation's part of send/send_frames).
+    cdef int _transmit(self, const CanFrame* f) noexcept nogil
     # Send n prepared frames; returns how many were queued (the others are counted).
     cdef int send_frames(self, const CanFrame* frames, int n) noexcept nogil
     # Up to max_frames data frames received since the last call, without waiting.
@@ -103,13 +105,13 @@ cdef class RawFrameIO(FrameIO):
     cdef void* _state             # RawState (frameio.pyx): preallocated mmsghdr/iovec/frames/control buffers
     cdef readonly bint connected  # unixcan: connected to the peer (send() instead of sendto())
     cdef bint has_peer            # unixcan: a peer address is known (sendto / handshake)
-    cdef int _write(self, const CanFrame* f) noexcept nogil
     cdef void _on_control(self, int length) noexcept nogil
 
 
 cdef class PythonCanFrameIO(FrameIO):
     cdef object bus               # the python-can BusABC
-    cdef object message_cls
+    cdef object pack                # hdfra_rt.can.canframe.pack_frame / unpack_frame
+    cdef object unpack
     cdef object operation_error
     cdef CanFrame pending         # one data frame taken by wait_rx, returned first by recv_batch
     cdef bint has_pending

@@ -349,12 +349,21 @@ cdef class FrameIO:
                 self.wanted[int(i)] = 1
 
     cdef int send(self, uint32_t can_id, const uint8_t* data, int dlc) noexcept nogil:
+        cdef CanFrame f
+        if dlc < 0 or dlc > 8:
+            self.c.tx_errors += 1
+            self.c.tx_last_errno = EINVAL
+            return 0
+        _fill(&f, can_id, data, dlc)
+        return self._transmit(&f)
+
+    cdef int _transmit(self, const CanFrame* f) noexcept nogil:
         return 0
 
     cdef int send_frames(self, const CanFrame* frames, int n) noexcept nogil:
         cdef int i, sent = 0
         for i in range(n):
-            sent += self.send(frames[i].can_id, frames[i].data, frames[i].len)
+            sent += self._transmit(frames + i)
         return sent
 
     cdef int recv_batch(self, CanFrame* out, int max_frames) noexcept nogil:
@@ -556,7 +565,7 @@ cdef class RawFrameIO(FrameIO):
             except OSError:
                 pass
 
-    cdef int _write(self, const CanFrame* f) noexcept nogil:
+    cdef int _transmit(self, const CanFrame* f) noexcept nogil:
         cdef hdfra_raw_state* s = <hdfra_raw_state*>self._state
         cdef ssize_t rc = hdfra_raw_send(s, self.fd, f, sizeof(CanFrame), self.has_peer and not self.connected)
         cdef int e
@@ -576,15 +585,6 @@ cdef class RawFrameIO(FrameIO):
         self.c.tx_last_errno = e
         return 0
 
-    cdef int send(self, uint32_t can_id, const uint8_t* data, int dlc) noexcept nogil:
-        cdef CanFrame f
-        if dlc < 0 or dlc > 8:
-            self.c.tx_errors += 1
-            self.c.tx_last_errno = EINVAL
-            return 0
-        _fill(&f, can_id, data, dlc)
-        return self._write(&f)
-
     cdef int send_frames(self, const CanFrame* frames, int n) noexcept nogil:
         cdef hdfra_raw_state* s = <hdfra_raw_state*>self._state
         cdef int done = 0, sent = 0, k, i, chunk
@@ -602,7 +602,7 @@ cdef class RawFrameIO(FrameIO):
             done += k
             if k < chunk:
                 # frame `done` failed: one plain write counts it by its errno; go on
-                sent += self._write(frames + done)
+                sent += self._transmit(frames + done)
                 done += 1
         return sent
 
@@ -676,30 +676,21 @@ cdef class PythonCanFrameIO(FrameIO):
     def __init__(self, bus, rx_ids=None, CaptureRing capture=None):
         import can
 
+        from .canframe import pack_frame, unpack_frame
+
         self._setup(bus, rx_ids, capture, "python-can")
         self.bus = getattr(bus, "bus", bus) if not hasattr(bus, "_recv_internal") else bus
-        self.message_cls = can.Message
+        self.pack = pack_frame
+        self.unpack = unpack_frame
         self.operation_error = can.CanOperationError
         self.has_pending = False
 
-    cdef int send(self, uint32_t can_id, const uint8_t* data, int dlc) noexcept nogil:
-        cdef CanFrame f
-        if dlc < 0 or dlc > 8:
-            self.c.tx_errors += 1
-            self.c.tx_last_errno = EINVAL
-            return 0
-        _fill(&f, can_id, data, dlc)
-        return self._send_gil(&f)
+    cdef int _transmit(self, const CanFrame* f) noexcept nogil:
+        return self._send_gil(f)
 
     cdef int _send_gil(self, const CanFrame* f) noexcept with gil:
-        cdef uint32_t cid = f.can_id
-        ext = bool(cid & HDFRA_CAN_EFF_FLAG)
         try:
-            msg = self.message_cls(
-                arbitration_id=cid & (HDFRA_CAN_EFF_MASK if ext else 0x7FF), is_extended_id=ext,
-                is_remote_frame=bool(cid & HDFRA_CAN_RTR_FLAG), is_error_frame=bool(cid & HDFRA_CAN_ERR_FLAG),
-                dlc=f.len, data=(<char*>f.data)[:f.len])
-            self.bus.send(msg, timeout=None)
+            self.bus.send(self.unpack((<char*>f)[:sizeof(CanFrame)], is_rx=False), timeout=None)
         except self.operation_error as exc:
             code = getattr(exc, "error_code", None) or 0
             if code in (_errno.ENOBUFS, _errno.EAGAIN) or "buffer full" in str(exc).lower():
@@ -719,19 +710,13 @@ cdef class PythonCanFrameIO(FrameIO):
 
     cdef int _take_message(self, object msg, CanFrame* out) except -1:
         """python-can message -> CanFrame, then the common bookkeeping; 1 = a data frame."""
-        cdef uint32_t cid = <uint32_t>(msg.arbitration_id & HDFRA_CAN_EFF_MASK)
-        cdef bytes data = bytes(msg.data)
-        cdef int n = len(data)
-        if n > 8:
+        cdef bytes raw
+        try:
+            raw = self.pack(msg)
+        except ValueError:              # CAN FD or more than 8 bytes
             self.c.rx_bad_size += 1
             return 0
-        if msg.is_extended_id:
-            cid |= HDFRA_CAN_EFF_FLAG
-        if msg.is_remote_frame:
-            cid |= HDFRA_CAN_RTR_FLAG
-        if msg.is_error_frame:
-            cid |= HDFRA_CAN_ERR_FLAG
-        _fill(out, cid, <const uint8_t*><char*>data, n)
+        memcpy(out, <char*>raw, sizeof(CanFrame))
         ts = msg.timestamp
         return self._accept(out, <int64_t>(ts * 1e9) if ts else 0)
 

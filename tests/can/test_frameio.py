@@ -14,7 +14,8 @@ frameio = pytest.importorskip("hdfra_rt.can.frameio", reason="compiled frame I/O
 from hdfra_rt.can.bus import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_PROT, BusStats, CanBus  # noqa: E402
 from hdfra_rt.can.frameio import (CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, CaptureRing,  # noqa: E402
                                   PythonCanFrameIO, RawFrameIO, open_frame_io)
-from hdfra_rt.can.interfaces.unixcan import FRAME, open_pair  # noqa: E402
+from hdfra_rt.can.canframe import FRAME  # noqa: E402
+from hdfra_rt.can.interfaces.unixcan import open_pair  # noqa: E402
 
 
 @pytest.fixture

@@ -12,8 +12,8 @@ import can
 import pytest
 
 from hdfra_rt.can.bus import open_bus
-from hdfra_rt.can.interfaces.unixcan import (CAN_EFF_FLAG, FRAME, UnixCanBus, make_bus_dir, open_pair,
-                                             pack_frame, unpack_frame)
+from hdfra_rt.can.canframe import CAN_EFF_FLAG, FRAME, pack_frame, unpack_frame
+from hdfra_rt.can.interfaces.unixcan import UnixCanBus, make_bus_dir, open_pair
 
 ROOT = Path(__file__).resolve().parents[2]
 

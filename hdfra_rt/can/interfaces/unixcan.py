@@ -35,7 +35,6 @@ import os
 import select
 import socket
 import stat
-import struct
 import tempfile
 import time
 from typing import Any
@@ -44,44 +43,12 @@ import can
 from can import BusABC, CanInitializationError, CanOperationError, Message
 from can.typechecking import CanFilters
 
-#: struct can_frame: can_id, len, __pad, __res0, len8_dlc, data[8]
-FRAME = struct.Struct("=IBBBB8s")
-FRAME_SIZE = FRAME.size
-CAN_EFF_FLAG = 0x80000000
-CAN_RTR_FLAG = 0x40000000
-CAN_ERR_FLAG = 0x20000000
-CAN_EFF_MASK = 0x1FFFFFFF
-CAN_SFF_MASK = 0x7FF
+from ..canframe import CAN_EFF_FLAG, FRAME, FRAME_SIZE, pack_frame, unpack_frame  # noqa: F401 (re-exported)
+
 HELLO = b""
 ACK = b"\x06"
 #: the longest AF_UNIX path (sun_path is 108 bytes with its terminating NUL)
 MAX_PATH = 107
-
-
-def pack_frame(msg: Message) -> bytes:
-    """A python-can message as one struct can_frame (16 bytes)."""
-    if msg.is_fd or len(msg.data) > 8:
-        raise ValueError("unixcan carries classic CAN frames (at most 8 data bytes)")
-    can_id = msg.arbitration_id & (CAN_EFF_MASK if msg.is_extended_id else CAN_SFF_MASK)
-    if msg.is_extended_id:
-        can_id |= CAN_EFF_FLAG
-    if msg.is_remote_frame:
-        can_id |= CAN_RTR_FLAG
-    if msg.is_error_frame:
-        can_id |= CAN_ERR_FLAG
-    n = msg.dlc if msg.is_remote_frame else len(msg.data)
-    return FRAME.pack(can_id, n, 0, 0, 0, bytes(msg.data).ljust(8, b"\0"))
-
-
-def unpack_frame(data: bytes, timestamp: float = 0.0, channel: Any = None) -> Message:
-    """One struct can_frame as a python-can message (the inverse of ``pack_frame``)."""
-    can_id, n, _pad, _res0, _len8, payload = FRAME.unpack(data)
-    ext = bool(can_id & CAN_EFF_FLAG)
-    remote = bool(can_id & CAN_RTR_FLAG)
-    n = min(n, 8)
-    return Message(timestamp=timestamp, arbitration_id=can_id & (CAN_EFF_MASK if ext else CAN_SFF_MASK),
-                   is_extended_id=ext, is_remote_frame=remote, is_error_frame=bool(can_id & CAN_ERR_FLAG),
-                   dlc=n, data=b"" if remote else payload[:n], channel=channel, is_rx=True)
 
 
 def make_bus_dir(prefix: str = "hdfra-unixcan-") -> str:
