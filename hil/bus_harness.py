@@ -36,6 +36,9 @@ from .plant_sim import PlantSimulator
 from hdfra_rt.reference import reference_table
 
 BOOT_TIMEOUT_S = 10.0
+#: real time over two processes: SCHED_FIFO of the controller's loop unless --rt-priority
+#: says otherwise (0 = none); the plant process runs 10 below (refused: a warning)
+TWO_PROCESS_RT_PRIORITY = 80
 
 
 class _Recorder:
@@ -77,6 +80,8 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     if transport != "virtual" and faults:
         raise UserError("--fault: faults are injected by the in-process plant simulator; "
                         f"use --transport virtual (not {transport})")
+    if transport != "virtual" and mode == "realtime" and rt_priority is None:
+        rt_priority = TWO_PROCESS_RT_PRIORITY
     if transport == "virtual":
         return _run_bus(controller, scenario, spec, None, transport, mode, plant_params, ctrl_cfg, trajectory,
                         duration, capture, rt_priority, faults, progress, timing_log, plant_overrides, supervise)

@@ -29,7 +29,8 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--capture", metavar="PATH", help="candump .log capture of every frame (bus transports)")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                   help="SCHED_FIFO priority of the controller loop (realtime mode)")
+                   help="SCHED_FIFO priority of the controller loop (realtime mode; default: none, "
+                        "80 on the two-process transports, whose plant runs at N - 10; 0 = none)")
 
 
 def split_overrides(items: list[str]) -> tuple[dict, dict]:

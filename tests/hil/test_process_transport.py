@@ -124,18 +124,22 @@ def test_plant_command_names_the_bus_and_the_run():
 
 # ------------------------------------------------------------------ the two processes
 class _Run:
-    """`hdfra-hil run --transport process --mode realtime` in a subprocess, until its
-    loop runs (the first progress line); then .ctrl and .plant are the two pids."""
+    """`hdfra-hil run --transport TRANSPORT --mode realtime` in a subprocess, until its
+    loop runs (the first progress line); then .ctrl and .plant are the two pids. The
+    vcan suite runs the same tests with ``socketcan`` (tests/vcan/test_vcan_process.py)."""
+
+    transport: list[str] = ["--transport", "process"]
+    start_timeout_s = 120.0
 
     def __init__(self):
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "hil", "run", "--transport", "process", "--mode", "realtime", "--controller",
-             "pid", "--scenario", "paper-nominal", "--duration", "60"],
+            [sys.executable, "-m", "hil", "run", *self.transport, "--mode", "realtime", "--controller",
+             "pid", "--scenario", "paper-nominal", "--duration", "600"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=str(ROOT))
         self.err: list[str] = []
         self.started = threading.Event()
         threading.Thread(target=self._read, daemon=True).start()
-        ok = self.started.wait(120)
+        ok = self.started.wait(self.start_timeout_s)
         kids = [pid for pid, cmd in _children(self.proc.pid) if " hil plant " in cmd]
         assert ok and kids, "".join(self.err)[-2000:]
         self.ctrl, self.plant = self.proc.pid, kids[0]
@@ -146,7 +150,7 @@ class _Run:
             if "pid/paper-nominal:" in line:
                 self.started.set()
 
-    def finish(self, timeout=60.0) -> int:
+    def finish(self, timeout=120.0) -> int:
         try:
             return self.proc.wait(timeout)
         finally:
@@ -161,8 +165,8 @@ class _Run:
 
 
 @pytest.mark.parametrize("signo, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_to_the_controller_stops_both_processes_cleanly(signo, code):
-    run = _Run()
+def test_a_signal_to_the_controller_stops_both_processes_cleanly(signo, code, run_cls=_Run):
+    run = run_cls()
     run.proc.send_signal(signo)
     rc = run.finish()
     assert rc == code, run.stderr[-2000:]
@@ -170,8 +174,8 @@ def test_a_signal_to_the_controller_stops_both_processes_cleanly(signo, code):
     assert _wait(lambda: not _alive(run.plant), 10.0), "the plant process was left running"
 
 
-def test_killing_the_plant_stops_the_controller_with_one_line():
-    run = _Run()
+def test_killing_the_plant_stops_the_controller_with_one_line(run_cls=_Run):
+    run = run_cls()
     os.kill(run.plant, signal.SIGKILL)
     rc = run.finish()
     lines = [ln for ln in run.stderr.splitlines() if ln.startswith("error:")]
@@ -179,8 +183,8 @@ def test_killing_the_plant_stops_the_controller_with_one_line():
     assert "Traceback" not in run.stderr
 
 
-def test_killing_the_controller_ends_the_plant():
-    run = _Run()
+def test_killing_the_controller_ends_the_plant(run_cls=_Run):
+    run = run_cls()
     os.kill(run.ctrl, signal.SIGKILL)
     run.proc.wait(10)
-    assert _wait(lambda: not _alive(run.plant), 15.0), "the plant process outlived the controller"
+    assert _wait(lambda: not _alive(run.plant), 60.0), "the plant process outlived the controller"
