@@ -130,10 +130,17 @@ def read_timing_log(path: str) -> tuple[dict, np.ndarray]:
 
 
 def _demote_current_thread(avoid_cpu: int | None) -> None:
-    """Helper threads: SCHED_OTHER and off the loop's CPU (threads inherit both)."""
+    """Helper threads: below the loop and off the loop's CPU (threads inherit both).
+
+    Below the loop, not SCHED_OTHER: a helper holds the GIL for a few microseconds at a
+    time, but a SCHED_OTHER thread can be preempted by ordinary work while it holds it,
+    and a Python worker then waits for the GIL for as long (measured on a loaded 2-core
+    machine: bus drains of 5-15 ms in real-time HIL). At SCHED_FIFO 1 it is never
+    preempted by ordinary tasks and gives the GIL back at once; the loop, higher, still
+    preempts it. A loop that is not real time leaves its helpers as they are."""
     try:
-        if os.sched_getscheduler(0) != os.SCHED_OTHER:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
     except (OSError, AttributeError):
         pass
     if avoid_cpu is not None:
