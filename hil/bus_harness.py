@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import threading
 import time
 import uuid
 
@@ -41,17 +42,43 @@ BOOT_TIMEOUT_S = 10.0
 TWO_PROCESS_RT_PRIORITY = 80
 
 
+class _HeartbeatBridge(threading.Thread):
+    """Real time: the controller's CANopen heartbeat between boot and the loop's first
+    substep. The valves' heartbeat consumer (300 ms) is armed by the boot's heartbeat,
+    and setting up the loop (imports, the timing log's header, the start delay) takes
+    about 0.5 s on a loaded machine: without this they go FAULT_DISABLED with EMCY
+    HEARTBEAT_TIMEOUT before the first substep (measured). A CANopen producer heartbeat
+    runs on its own timer; this is that timer until the loop's takes over."""
+
+    def __init__(self, node, period_s: float = 0.05):
+        super().__init__(name="hdfra-heartbeat-bridge", daemon=True)
+        self.node = node
+        self.period_s = period_s
+        self._halt = threading.Event()
+
+    def run(self) -> None:
+        while not self._halt.wait(self.period_s):
+            self.node.send_heartbeat()
+
+    def stop(self) -> None:
+        self._halt.set()
+
+
 class _Recorder:
     """Per-substep log of the node's commands and diagnostics (preallocated)."""
 
     def __init__(self, n: int, progress=None):
         self.n = n
         self.progress = progress
+        self.on_first = None            # called once, after the first substep
         self.current = np.zeros((n, 3))
         self.diag = np.zeros((n, DIAG_SIZE))
         self.status = np.zeros(n, dtype=np.int64)
 
     def __call__(self, node) -> None:
+        if self.on_first is not None:
+            self.on_first()
+            self.on_first = None
         k = node.k
         if 0 <= k < self.n:
             self.current[k] = node.command_currents
@@ -158,12 +185,17 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
         node.attach_supervisor(supervisor)
     timing = None
     completed = False
+    bridge = None
     wall0 = time.perf_counter()
     try:
         if proc is None:
             node.boot(BOOT_TIMEOUT_S)
         else:
             _boot_beside(node, proc, 300.0)
+        if mode == "realtime":
+            bridge = _HeartbeatBridge(node)
+            rec.on_first = bridge.stop
+            bridge.start()
         node.lockstep = mode == "lockstep"
         node.lockstep_timeout_s = 2.0 if transport == "virtual" else 30.0
         node.burst_gap_s = 0.005      # a floor: the node adapts it to the machine's speed
@@ -176,6 +208,8 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
             raise
         completed = True
     finally:
+        if bridge is not None:
+            bridge.stop()
         if proc is not None:
             proc.expect_exit()
         node.safe_stop()                # the plant still listens: the valves see the safe state
@@ -295,6 +329,26 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_run
     return figures
 
 
+def substeps_of_syncs(t: np.ndarray, counter: np.ndarray, h: float, wrap: int = 240) -> np.ndarray:
+    """Real time: the controller's substep index of each SYNC the plant saw, from the
+    plant's receive times ``t`` and the SYNC counters (1..wrap, = substep % wrap + 1).
+
+    Time alone is not enough: the first SYNC can leave late (the loop's first wake-up
+    on a loaded machine: 10-30 ms measured) while the loop then returns to its grid, so
+    "time since the first SYNC" undercounts every later substep by that lateness, and
+    the metrics would compare the arm with the reference that many ms off. The counter
+    fixes the substep modulo ``wrap``; the time, good to far better than wrap/2 substeps,
+    picks the turn."""
+    t = np.asarray(t, dtype=float)
+    if t.size == 0:
+        return np.zeros(0, dtype=int)
+    k_time = np.round((t - t[0]) / h).astype(np.int64)
+    c = np.asarray(counter, dtype=np.int64) - 1
+    offset = int(np.median((c - k_time) % wrap))          # the first SYNC's lateness, in substeps
+    k = k_time + offset
+    return k + ((c - k + wrap // 2) % wrap) - wrap // 2
+
+
 def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mode, table, truth, rec, node,
                         wall, bus_stats, schedule, timing) -> RunResult:
     h = ctrl_cfg.substep_s
@@ -303,12 +357,12 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
     qd = np.asarray(truth["qd"])
     # truth row n is the plant at the n-th SYNC. Lockstep: SYNC n is substep n. Real time:
     # after an overrun the loop skips periods, so the substep of a row comes from its
-    # time since the first SYNC (the plant integrates against the wall clock)
+    # SYNC's time and counter (the plant integrates against the wall clock)
     if mode == "lockstep":
         idx = np.arange(1, min(len(t_all), rec.n))
         k_of = idx.copy()
     else:
-        k_all = np.round((t_all - t_all[0]) / h).astype(int)
+        k_all = substeps_of_syncs(t_all, np.asarray(truth["sync_counter"]), h)
         idx = np.nonzero((k_all >= 1) & (k_all < rec.n))[0]
         k_of = k_all[idx]
     t = k_of * h

@@ -188,3 +188,21 @@ def test_killing_the_controller_ends_the_plant(run_cls=_Run):
     os.kill(run.ctrl, signal.SIGKILL)
     run.proc.wait(10)
     assert _wait(lambda: not _alive(run.plant), 60.0), "the plant process outlived the controller"
+
+
+def test_real_time_rows_map_to_their_substeps_by_time_and_counter():
+    """The first SYNC left 27 ms late, the loop went back to its grid (substep 29), then
+    an overrun skipped substeps 300..302, and the counter wrapped (1..240) many times:
+    every row gets its substep back, with the receive jitter of a real bus."""
+    import numpy as np
+
+    from hil.bus_harness import substeps_of_syncs
+
+    h = 1e-3
+    k = np.r_[0, 29:300, 303:1000]
+    t = k * h
+    t[0] = 0.027                     # substep 0's SYNC, sent 27 ms late
+    t = 5.0 + t + np.random.default_rng(1).uniform(0, 4e-4, k.size)    # the plant's clock, jitter
+    assert np.array_equal(substeps_of_syncs(t, k % 240 + 1, h), k)
+    # time alone would shift every later row by the 27 ms
+    assert np.round((t[1] - t[0]) / h) == 2
