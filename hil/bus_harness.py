@@ -50,13 +50,21 @@ class _HeartbeatBridge(threading.Thread):
     HEARTBEAT_TIMEOUT before the first substep (measured). A CANopen producer heartbeat
     runs on its own timer; this is that timer until the loop's takes over."""
 
-    def __init__(self, node, period_s: float = 0.05):
+    def __init__(self, node, period_s: float = 0.05, rt: bool = False):
         super().__init__(name="hdfra-heartbeat-bridge", daemon=True)
         self.node = node
         self.period_s = period_s
+        self.rt = rt
         self._halt = threading.Event()
 
     def run(self) -> None:
+        if self.rt:
+            # the loop's set-up runs SCHED_FIFO in the main thread: as an ordinary thread
+            # this timer went 310 ms without the CPU on a loaded machine (measured)
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            except OSError:
+                pass
         while not self._halt.wait(self.period_s):
             self.node.send_heartbeat()
 
@@ -193,7 +201,7 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
         else:
             _boot_beside(node, proc, 300.0)
         if mode == "realtime":
-            bridge = _HeartbeatBridge(node)
+            bridge = _HeartbeatBridge(node, rt=bool(rt_priority))
             rec.on_first = bridge.stop
             bridge.start()
         node.lockstep = mode == "lockstep"

@@ -53,8 +53,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--path", choices=("raw", "python-can"), default=None,
                    help="the controller endpoint's frame I/O (default: raw on a socket, python-can on virtual)")
     g.add_argument("--compare-python-path", action="store_true",
-                   help="also run the same worker over the python-can path in each repeat; "
-                        "loop.python_path_p999_ratio = its compute p99.9 / the raw path's")
+                   help="also run the same worker over the python-can path in each repeat "
+                        "(loop.python_path_p999_ratio = its compute p99.9 / the raw path's), and today's "
+                        "Python worker on the same bus (loop.python_worker)")
     g.add_argument("--loop-worker", choices=("frame-replay", "python-replay"), default="frame-replay",
                    help="frame-replay: the compiled worker on the frame I/O interface (default); "
                         "python-replay: the Python worker on python-can messages")
@@ -153,15 +154,17 @@ def _print_loop(r: dict) -> None:
         print("  targets (median): compute p99.9 <= 100 us: " + _yes(t.get("compute_p999_le_100us"))
               + "; overruns <= 1 / 10,000: " + _yes(t.get("overruns_le_1_per_10k"))
               + "; wake p99 / cyclictest p99 <= 1: " + _yes(t.get("p99_ratio_le_1")))
-    py = r.get("python_path")
-    if py:
-        pm = py["median"]
-        print(f"  python-can path, same worker ({pm['runs']} run(s)):")
-        for i, run in enumerate(py["runs"]):
+    for key, title in (("python_path", "python-can path, same worker"),
+                       ("python_worker", "today's Python worker over python-can")):
+        v = r.get(key)
+        if not v:
+            continue
+        print(f"  {title} ({v['median']['runs']} run(s)):")
+        for i, run in enumerate(v["runs"]):
             print(f"   run {i + 1}:")
             _print_one_loop(run, "    ")
-        print(f"  python-can / raw, p99.9 (medians): compute {r['python_path_p999_ratio']}, "
-              f"bus drained {r['python_path_drain_p999_ratio']}, cycle busy {r['python_path_busy_p999_ratio']}")
+        print(f"  {title} / raw, p99.9 (medians): compute {r[key + '_p999_ratio']}, "
+              f"bus drained {r[key + '_drain_p999_ratio']}, cycle busy {r[key + '_busy_p999_ratio']}")
 
 
 def _yes(v) -> str:
@@ -207,8 +210,10 @@ def run(args: argparse.Namespace) -> int:
     if args.bus.split(":", 1)[0] not in ("unixcan", "socketcan", "virtual") or \
             (args.bus.startswith("socketcan") and ":" not in args.bus):
         raise UserError(f"--bus {args.bus}: expected unixcan, socketcan:IFACE or virtual[:CHANNEL]")
-    if args.compare_python_path and (args.bus.startswith("virtual") or args.path == "python-can"):
-        raise UserError("--compare-python-path needs the raw path: --bus unixcan or socketcan:IFACE")
+    if args.compare_python_path and (args.bus.startswith("virtual") or args.path == "python-can"
+                                     or args.loop_worker != "frame-replay"):
+        raise UserError("--compare-python-path needs the raw path of the frame-replay worker: "
+                        "--bus unixcan or socketcan:IFACE")
     names = args.section or list(SECTIONS)
     results: dict[str, Any] = {}
     for name in dict.fromkeys(names):

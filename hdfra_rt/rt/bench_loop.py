@@ -17,8 +17,9 @@ frames. The bus (``bus``):
 worker, the controller's endpoint through python-can, the GIL taken inside each I/O
 call). ``compare_python_path`` runs both in each repeat: ``python_path_p999_ratio`` =
 python-can compute p99.9 / raw compute p99.9 (medians over the repeats), with the drain
-and cycle-busy ratios beside it. ``worker="python-replay"`` runs today's Python worker
-(ControllerReplayWorker: python-can messages and Python glue under the GIL) instead;
+and cycle-busy ratios beside it; and, for the figure of the path as it is today,
+``python_worker``: ControllerReplayWorker (python-can messages and Python glue under the
+GIL, ``worker="python-replay"`` on its own) on the same bus, with its ratios.
 ``worker_factory(schedule, bus, plant_bus)`` plugs any worker on a virtual bus.
 """
 from __future__ import annotations
@@ -385,17 +386,20 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
     settings = RtSettings(priority=priority, cpu=cpu, mlock=mlock, require_rt=require_rt)
     if path is None:
         path = "python-can" if bus.split(":", 1)[0] == "virtual" or worker == "python-replay" else "raw"
-    paths = [path] + (["python-can"] if compare_python_path and path != "python-can" else [])
-    if compare_python_path and path == "python-can":
-        raise ValueError("--compare-python-path compares against the raw path: it needs a socket bus "
-                         "(unixcan or socketcan:IFACE)")
-    runs: dict[str, list[dict]] = {p: [] for p in paths}
+    if compare_python_path and (path == "python-can" or worker != "frame-replay"):
+        raise ValueError("--compare-python-path compares against the raw path of the frame-replay worker: "
+                         "it needs a socket bus (unixcan or socketcan:IFACE)")
+    # (key, path, worker): the run itself; with the comparison the same worker over
+    # python-can, and today's Python worker on the same bus for the figure of the path as it is
+    variants = [("main", path, worker)]
+    if compare_python_path:
+        variants += [("python_path", "python-can", "frame-replay"), ("python_worker", "python-can", "python-replay")]
+    runs: dict[str, list[dict]] = {key: [] for key, _p, _w in variants}
     for i in range(repeat):
         ct = None
-        for p in paths:
-            tag = "" if p == path else "-python"
-            log_path = _log_path(timing_log, repeat, i, tag)
-            say(f"loop run {i + 1}/{repeat}: {cycles} cycles, {worker} over {bus} ({p} path)")
+        for key, p, w in variants:
+            log_path = _log_path(timing_log, repeat, i, "" if key == "main" else "-" + key.replace("_", "-"))
+            say(f"loop run {i + 1}/{repeat}: {cycles} cycles, {w} over {bus} ({p} path)")
             if worker_factory is not None:
                 b = can.Bus(interface="virtual", channel=BENCH_CHANNEL, receive_own_messages=False)
                 pb = can.Bus(interface="virtual", channel=BENCH_CHANNEL, receive_own_messages=False)
@@ -405,12 +409,12 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
                 finally:
                     b.shutdown()
                     pb.shutdown()
-                runs[p].append(_figures(result, a, period_us, spin_us, busy_us, priority, cpu, "custom",
-                                        "virtual", "python-can", log_path))
+                runs[key].append(_figures(result, a, period_us, spin_us, busy_us, priority, cpu, "custom",
+                                          "virtual", "python-can", log_path))
             else:
                 bb = _BenchBus(bus, p)
                 try:
-                    if worker == "frame-replay":
+                    if w == "frame-replay":
                         from .bench_worker import FrameReplayWorker
 
                         ctrl_io, plant_io = bb.frame_ios()
@@ -421,17 +425,17 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
                         make = lambda s: ControllerReplayWorker(bb.ctrl, bb.plant, cycles)  # noqa: E731
                         name = "controller (CC replay, Python worker)"
                     result, a, _w = _one_run(schedule, settings, cycles, make, log_path, progress, warn,
-                                             {"cycles": cycles, "bus": bus, "path": p, "worker": worker})
-                    runs[p].append(_figures(result, a, period_us, spin_us, busy_us, priority, cpu, name, bus, p,
-                                            log_path, ctrl_io))
+                                             {"cycles": cycles, "bus": bus, "path": p, "worker": w})
+                    runs[key].append(_figures(result, a, period_us, spin_us, busy_us, priority, cpu, name, bus, p,
+                                              log_path, ctrl_io))
                 finally:
                     bb.close()
             if cyclictest and ct is None:
                 say(f"cyclictest {i + 1}/{repeat}: {cycles} cycles of {period_us} us")
                 ct = run_cyclictest(cycles, period_us,
                                     priority if result.rt["sched_fifo_priority"] else None, cpu, mlock)
-            _with_cyclictest(runs[p][-1], ct)
-    main = runs[path]
+            _with_cyclictest(runs[key][-1], ct)
+    main = runs["main"]
     order = sorted(range(len(main)), key=lambda k: main[k]["compute_us"]["p999"])
     out = dict(main[order[len(order) // 2]])
     out["repeat"] = repeat
@@ -440,13 +444,14 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
     out["median"] = summarize_runs(main)
     out["targets_median"] = _median_targets(out["median"])
     if compare_python_path:
-        py = runs["python-can"]
-        pm = summarize_runs(py)
-        out["python_path"] = {"runs": py, "median": pm, "targets_median": _median_targets(pm)}
         m = out["median"]
-        out["python_path_p999_ratio"] = _ratio(pm["compute_p999_us"], m["compute_p999_us"])
-        out["python_path_drain_p999_ratio"] = _ratio(pm["drain_p999_us"], m["drain_p999_us"])
-        out["python_path_busy_p999_ratio"] = _ratio(pm["busy_p999_us"], m["busy_p999_us"])
+        for key in ("python_path", "python_worker"):
+            vr = runs[key]
+            vm = summarize_runs(vr)
+            out[key] = {"runs": vr, "median": vm, "targets_median": _median_targets(vm)}
+            out[f"{key}_p999_ratio"] = _ratio(vm["compute_p999_us"], m["compute_p999_us"])
+            out[f"{key}_drain_p999_ratio"] = _ratio(vm["drain_p999_us"], m["drain_p999_us"])
+            out[f"{key}_busy_p999_ratio"] = _ratio(vm["busy_p999_us"], m["busy_p999_us"])
         out["python_path_p999_ratio_by_run"] = [
-            _ratio(q["compute_us"]["p999"], r["compute_us"]["p999"]) for q, r in zip(py, main)]
+            _ratio(q["compute_us"]["p999"], r["compute_us"]["p999"]) for q, r in zip(runs["python_path"], main)]
     return out

@@ -20,9 +20,10 @@ def test_repeat_and_compare_report_each_run_the_medians_and_the_ratio():
     for run in r["runs"] + r["python_path"]["runs"]:
         assert run["cycles"] == CYCLES and set(run["compute_us"]) == {"p50", "p99", "p999", "max"}
         fio = run["frame_io"]
-        # SYNC + setpoints per substep (+ the safe stop); the stand-in plant's 3 answers drained
+        # SYNC + setpoints per substep (+ the safe stop); the stand-in devices (a thread of
+        # their own) answer each SYNC with 3 frames, most of them drained by the end
         assert fio["tx_frames"] + fio["tx_buffer_full"] + fio["tx_errors"] == 2 * CYCLES + 1
-        assert fio["rx_frames"] >= 3 * (CYCLES - 2) and fio["rx_error_frames"] == 0
+        assert 3 * CYCLES // 2 <= fio["rx_frames"] <= 3 * CYCLES and fio["rx_error_frames"] == 0
     assert [run["path"] for run in r["python_path"]["runs"]] == ["python-can", "python-can"]
     m = r["median"]
     assert m == summarize_runs(r["runs"]) and m["runs"] == 2
@@ -32,6 +33,9 @@ def test_repeat_and_compare_report_each_run_the_medians_and_the_ratio():
     assert r["python_path_p999_ratio"] == expected > 0
     assert r["python_path_drain_p999_ratio"] > 0 and r["python_path_busy_p999_ratio"] > 0
     assert len(r["python_path_p999_ratio_by_run"]) == 2
+    pw = r["python_worker"]
+    assert len(pw["runs"]) == 2 and all("Python worker" in x["worker"] for x in pw["runs"])
+    assert r["python_worker_p999_ratio"] > 0 and r["python_worker_busy_p999_ratio"] > 0
     # the top-level figures are one whole run's: the one with the median compute p99.9
     assert r["compute_us"] == r["runs"][r["median_run"]]["compute_us"]
 
@@ -51,7 +55,7 @@ def test_cli_writes_runs_median_and_ratio(tmp_path, capsys):
     assert len(loop["runs"]) == 2 and loop["median"]["runs"] == 2
     assert isinstance(loop["python_path_p999_ratio"], float)
     out = capsys.readouterr()
-    assert "median of 2" in out.out and "python-can / raw" in out.out
+    assert "median of 2" in out.out and "same worker / raw" in out.out and "today's Python worker" in out.out
     assert "loop run 2/2" in out.err                           # progress, one line per run
 
 
