@@ -253,20 +253,25 @@ class Runtime:
                 self.ring_policy == "block")
             if self._stop_requested:
                 self.loop.request_stop()
-            start_ns = self.clock.now_ns() + int(self.start_delay_s * 1e9)
-            writer = TimingLogWriter(ring, self.timing_log, self.header(applied, start_ns),
-                                     keep=self.keep_records, flush_interval_s=self.flush_interval_s,
-                                     avoid_cpu=self.settings.cpu)
-            writer.start()
+            header = self.header(applied, 0)     # the slow parts (git, host) before the clock starts
             stream = self._progress_stream()
-            if stream is not None:
-                progress = ProgressThread(self.loop, worker, self.schedule, stream,
-                                          avoid_cpu=self.settings.cpu)
-                progress.start()
             if self.install_signals:
                 _loop.install_signal_handlers()
             try:
                 with GcFrozen(self.settings.gc_freeze), SwitchInterval(self.settings.switch_interval_s):
+                    # the first deadline is taken after everything slow (the header,
+                    # gc.freeze): taken before, the first cycle began 10-50 ms late on a
+                    # loaded machine and counted as an overrun in every run (measured)
+                    start_ns = self.clock.now_ns() + int(self.start_delay_s * 1e9)
+                    header["start_ns"] = start_ns
+                    writer = TimingLogWriter(ring, self.timing_log, header,
+                                             keep=self.keep_records, flush_interval_s=self.flush_interval_s,
+                                             avoid_cpu=self.settings.cpu)
+                    writer.start()
+                    if stream is not None:
+                        progress = ProgressThread(self.loop, worker, self.schedule, stream,
+                                                  avoid_cpu=self.settings.cpu)
+                        progress.start()
                     reason = self.loop.run(start_ns)
             finally:
                 if self.install_signals:

@@ -124,16 +124,17 @@ def test_plant_command_names_the_bus_and_the_run():
 
 # ------------------------------------------------------------------ the two processes
 class _Run:
-    """`hdfra-hil run --transport TRANSPORT --mode realtime` in a subprocess, until its
-    loop runs (the first progress line); then .ctrl and .plant are the two pids. The
-    vcan suite runs the same tests with ``socketcan`` (tests/vcan/test_vcan_process.py)."""
+    """`hdfra-hil run --transport TRANSPORT --mode MODE` in a subprocess, until its loop
+    runs (the first progress line); then .ctrl and .plant are the two pids. The vcan suite
+    runs the same tests with ``socketcan`` (tests/vcan/test_vcan_process.py)."""
 
     transport: list[str] = ["--transport", "process"]
+    mode = "realtime"
     start_timeout_s = 120.0
 
     def __init__(self):
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "hil", "run", *self.transport, "--mode", "realtime", "--controller",
+            [sys.executable, "-m", "hil", "run", *self.transport, "--mode", self.mode, "--controller",
              "pid", "--scenario", "paper-nominal", "--duration", "600"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=str(ROOT))
         self.err: list[str] = []

@@ -1,14 +1,13 @@
-"""The two-process HIL on SocketCAN (`--transport socketcan`, vcan0 in the guest) starts
-and stops as `--transport process` does on the host: the tests of
-tests/hil/test_process_transport.py run again with the plant process on vcan0. No
-timing assertions (an emulated guest needs tens of seconds to start Python)."""
+"""The two-process HIL on SocketCAN (`--transport socketcan`, vcan0 in the guest) stops
+as `--transport process` does on the host: tests of tests/hil/test_process_transport.py
+run again with the plant process on vcan0, in lockstep (the same start and stop code;
+an emulated guest needs minutes to start two Pythons, so two of the four cases run here:
+a signal to the controller, and the plant killed). No timing assertions."""
 from __future__ import annotations
 
 import importlib.util
 import signal
 from pathlib import Path
-
-import pytest
 
 from hil.vm.guest import iface_of, kernel_bus
 
@@ -20,17 +19,13 @@ _spec.loader.exec_module(host)
 
 class _VcanRun(host._Run):
     transport = ["--transport", "socketcan", "--channel", iface_of(kernel_bus() or "socketcan:vcan0")]
-    start_timeout_s = 600.0
+    mode = "lockstep"
+    start_timeout_s = 900.0
 
 
-@pytest.mark.parametrize("signo, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_to_the_controller_stops_both_processes_cleanly(signo, code):
-    host.test_a_signal_to_the_controller_stops_both_processes_cleanly(signo, code, run_cls=_VcanRun)
+def test_sigterm_to_the_controller_stops_both_processes_cleanly():
+    host.test_a_signal_to_the_controller_stops_both_processes_cleanly(signal.SIGTERM, 143, run_cls=_VcanRun)
 
 
 def test_killing_the_plant_stops_the_controller_with_one_line():
     host.test_killing_the_plant_stops_the_controller_with_one_line(run_cls=_VcanRun)
-
-
-def test_killing_the_controller_ends_the_plant():
-    host.test_killing_the_controller_ends_the_plant(run_cls=_VcanRun)
