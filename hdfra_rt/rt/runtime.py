@@ -168,7 +168,7 @@ class Runtime:
                  max_cycles: int | None = None, progress: TextIO | bool | None = None,
                  ring_capacity: int = 1 << 16, ring_policy: str | None = None,
                  flush_interval_s: float = 0.1, keep_records: bool = False,
-                 start_delay_s: float = 0.05, extra_header: dict | None = None,
+                 start_delay_s: float = 0.01, extra_header: dict | None = None,
                  warn: Callable[[str], None] | None = None, install_signals: bool = True):
         self.schedule = schedule
         self.worker_factory = worker_factory
