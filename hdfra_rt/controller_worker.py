@@ -89,5 +89,8 @@ def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_s
     # any device fails: a one-line CommissioningError, exit 2; nodes that never came: exit 3)
     commission(bus, cfg, profile, schedule=bus_schedule, progress=progress,
                boot_timeout_s=math.inf if boot_timeout_s == 0 else boot_timeout_s)
-    node.send_heartbeat()
+    # the heartbeat keeps going while the loop is set up (it stops at the first substep)
+    from .heartbeat_bridge import start_heartbeat_bridge
+
+    start_heartbeat_bridge(node)
     return node

@@ -54,6 +54,8 @@ cdef class ControllerNode:
     cdef object expected          # per substep of the hyperperiod: frozenset of frame ids
     cdef object tx_due            # per substep of the hyperperiod: tuple of Command-frame indices
     cdef object hb_due            # per substep of the hyperperiod: controller heartbeat due
+    cdef long hb_period           # substeps between heartbeats (0: none in the schedule)
+    cdef long k_last_hb           # substep of the last heartbeat
     cdef object own_ids           # frame ids this node sends (echoes are ignored)
     cdef int sync_overflow        # SYNC counter 1..overflow (0: SYNC without counter)
     cdef uint32_t id_sync
@@ -65,6 +67,7 @@ cdef class ControllerNode:
     cdef double substep_s
     cdef public long k            # substeps since the first SYNC
     cdef public long k_active     # substep of activation (-1: not yet)
+    cdef readonly long substeps_run  # io_and_step calls so far (0: the loop has not begun)
     cdef readonly long frames_sent
     cdef readonly long frames_received
     cdef readonly long frames_rejected
@@ -126,6 +129,8 @@ cdef class ControllerNode:
         self.expected = tuple(exp)
         self.tx_due = tuple(due)
         self.hb_due = tuple(hb)
+        self.hb_period = self.hyper // sum(hb) if any(hb) else 0
+        self.k_last_hb = 0           # the boot heartbeat stands for substep 0
         cwref = prof.require("valve.control_word", joint=1)
         self.cw = _choices(db, cwref.message, cwref.signal)
         nref = prof.require("nmt.command")
@@ -143,6 +148,7 @@ cdef class ControllerNode:
         memset(&self.meas, 0, sizeof(Measurement))
         memset(&self.cmd, 0, sizeof(Command))
         self.k = 0
+        self.substeps_run = 0
         self.k_active = -1
         self.have_all = 0
         self.on_substep = on_substep
@@ -355,8 +361,12 @@ cdef class ControllerNode:
         # first substep sends every frame: the valves are enabled from it on)
         for i in (range(self.codec.n_tx) if self.k == 0 else self.tx_due[self.k % self.hyper]):
             self._send_frame(i)
-        if self.hb_due[self.k % self.hyper]:
+        # on its substep, or late when an overrun skipped that substep (the valves'
+        # consumer time counts from the last one they heard)
+        if self.hb_due[self.k % self.hyper] or (
+                self.hb_period and self.k - self.k_last_hb >= self.hb_period):
             self.send_heartbeat()
+            self.k_last_hb = self.k
         self.meas.fresh_mask = 0
         if self.on_substep is not None:
             self.on_substep(self)
@@ -455,6 +465,7 @@ cdef class ControllerNode:
         # the substep count since the loop's start (the loop passes the index within the
         # major cycle; after an overrun the skipped periods are skipped here too)
         self.k = <long>(t_sched_s / self.substep_s + 0.5)
+        self.substeps_run += 1
         w0 = time.monotonic_ns()
         self._send_sync()
         if self.lockstep:

@@ -1,9 +1,11 @@
-"""The controller against the simulated arm over a CAN bus (`--transport virtual|socketcan`).
+"""The controller against the simulated arm over a CAN bus (`--transport virtual|socketcan|process`).
 
 virtual   the plant simulator runs in a thread of this process (python-can's virtual
           bus is in-process only), the controller node in the main thread;
 socketcan the plant simulator runs as its own process (`hdfra-hil plant`), the
-          controller in this one; both on a kernel interface (vcan0, can0).
+          controller in this one; both on a kernel interface (vcan0, can0);
+process   the same two processes over a unixcan pair (hosts without kernel CAN);
+          hil/transports/process.py starts, watches and stops the plant process.
 lockstep  the node sends SYNC k, waits for the frames the schedule says answer it, steps
           the controller, sends the setpoints; the plant advances one substep per SYNC.
 realtime  the node runs inside hdfra_rt.rt's fixed-step loop (absolute deadlines, timing
@@ -13,8 +15,7 @@ Metrics come from the plant's ground truth, never from what the controller belie
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
+import shutil
 import tempfile
 import time
 import uuid
@@ -27,6 +28,7 @@ from hdfra_rt.commissioning.sdo import commission
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
 from hdfra_rt.errors import DeviceError, UserError
+from hdfra_rt.heartbeat_bridge import start_heartbeat_bridge
 from hdfra_rt.node import ControllerNode
 
 from .closed_loop import RunResult, _result
@@ -35,6 +37,9 @@ from .plant_sim import PlantSimulator
 from hdfra_rt.reference import reference_table
 
 BOOT_TIMEOUT_S = 10.0
+#: real time over two processes: SCHED_FIFO of the controller's loop unless --rt-priority
+#: says otherwise (0 = none); the plant process runs 10 below (refused: a warning)
+TWO_PROCESS_RT_PRIORITY = 80
 
 
 class _Recorder:
@@ -57,23 +62,6 @@ class _Recorder:
                 self.progress(k / self.n)
 
 
-def _plant_process(spec: str, scenario, mode: str, seed: int, duration: float, truth_path: str,
-                   plant_file: str | None, plant_set: list[str], ctrl_cfg) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "hil", "plant", "--bus", spec, "--mode", mode, "--scenario", scenario.name,
-           "--seed", str(seed), "--duration", repr(duration), "--truth", truth_path,
-           "--substeps", str(ctrl_cfg.substeps), "--major-period-ms", repr(ctrl_cfg.major_period_s * 1e3)]
-    if plant_file:
-        cmd += ["--plant", plant_file]
-    for s in plant_set:
-        cmd += ["--set", s]
-    # the devices speak the controller's bus profile, with its node ids and SYNC counter
-    bus_toml = os.path.join(os.path.dirname(truth_path), "bus.toml")
-    with open(bus_toml, "w") as fh:
-        fh.write(ctrl_cfg.bus.to_toml())
-    cmd += ["--bus-profile", ctrl_cfg.bus.profile_name, "--config", bus_toml]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-
-
 def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str = "lockstep",
             plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, channel=None,
             capture=None, rt_priority=None, faults=None, progress=None, timing_log=None,
@@ -82,14 +70,47 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     plant_params = plant_params or load_plant_params()
     ctrl_cfg = ctrl_cfg or load_controller_config()
     duration = float(duration_s if duration_s is not None else scenario.duration_s)
-    h = ctrl_cfg.substep_s
-    n = int(round(duration / h))
     if transport == "virtual":
         spec = f"virtual:{channel or 'hdfra-' + uuid.uuid4().hex[:8]}"
     elif transport == "socketcan":
         spec = f"socketcan:{channel or 'vcan0'}"
+    elif transport == "process":
+        if channel:
+            raise UserError("--channel: the process transport makes its own private bus")
     else:
-        raise UserError(f"--transport {transport}: expected virtual or socketcan here")
+        raise UserError(f"--transport {transport}: expected virtual, socketcan or process here")
+    if transport != "virtual" and faults:
+        raise UserError("--fault: faults are injected by the in-process plant simulator; "
+                        f"use --transport virtual (not {transport})")
+    if transport != "virtual" and mode == "realtime" and rt_priority is None:
+        rt_priority = TWO_PROCESS_RT_PRIORITY
+    if transport == "virtual":
+        return _run_bus(controller, scenario, spec, None, transport, mode, plant_params, ctrl_cfg, trajectory,
+                        duration, capture, rt_priority, faults, progress, timing_log, plant_overrides, supervise,
+                        bus_profile)
+    # two processes: the plant's own, watched; SIGTERM here stops both cleanly (exit 143)
+    from .transports.process import process_bus, sigterm_as_exit
+
+    bus_dir = None
+    if transport == "process":
+        spec, plant_spec, bus_dir = process_bus()
+    else:
+        plant_spec = spec
+    try:
+        with sigterm_as_exit():
+            return _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_params, ctrl_cfg,
+                            trajectory, duration, capture, rt_priority, faults, progress, timing_log,
+                            plant_overrides, supervise, bus_profile)
+    finally:
+        if bus_dir:
+            shutil.rmtree(bus_dir, ignore_errors=True)
+
+
+def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_params, ctrl_cfg, trajectory,
+             duration, capture, rt_priority, faults, progress, timing_log, plant_overrides, supervise,
+                        bus_profile) -> RunResult:
+    h = ctrl_cfg.substep_s
+    n = int(round(duration / h))
 
     table = reference_table(trajectory or scenario.trajectory, duration + 2 * h, h)
     ctrl = make_controller(controller, ctrl_cfg)
@@ -114,7 +135,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
 
         injector = FaultInjector(faults, scenario.seed, profile=profile, substep_s=h, major_substeps=ctrl_cfg.substeps,
                                  on_kill_controller=lambda: node_box and node_box[0].kill())
-    # the plant: a thread here (virtual) or a process of its own (socketcan)
+    # the plant: a thread here (virtual) or a process of its own (socketcan, process)
     if transport == "virtual":
         # lockstep: the plant stops after the last SYNC; realtime: it runs until stopped
         sim = PlantSimulator(spec, plant_params, scenario, mode, scenario.seed,
@@ -125,12 +146,21 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
         sim.start()
         sim.ready.wait(5.0)
     else:
+        from .transports.process import PlantProcess, plant_command
+
         truth_path = os.path.join(tempfile.mkdtemp(prefix="hdfra-truth-"), "truth.npz")
-        proc = _plant_process(spec, scenario, mode, scenario.seed, duration + (h if mode == "lockstep" else 30.0),
-                              truth_path,
-                              getattr(plant_params, "source", None) if plant_params.source.endswith(".toml")
-                              and "default_plant" not in plant_params.source else None,
-                              plant_overrides or [], ctrl_cfg)
+        plant_file = getattr(plant_params, "source", None) if plant_params.source.endswith(".toml") \
+            and "default_plant" not in plant_params.source else None
+        argv = plant_command(plant_spec, scenario.name, mode, scenario.seed,
+                             duration + (h if mode == "lockstep" else 30.0), truth_path,
+                             ctrl_cfg.substeps, ctrl_cfg.major_period_s, plant_file, plant_overrides or [])
+        # the devices speak the controller's bus profile, with its node ids and SYNC counter
+        bus_toml = os.path.join(os.path.dirname(truth_path), "bus.toml")
+        with open(bus_toml, "w") as fh:
+            fh.write(ctrl_cfg.bus.to_toml())
+        argv += ["--bus-profile", profile.name, "--config", bus_toml]
+        proc = PlantProcess(argv,
+                            rt_priority=_plant_priority(mode, rt_priority)).start()
     node = ControllerNode(bus, ctrl, schedule, codec, on_substep=rec)
     node_box.append(node)
     from hdfra_rt.safety.supervisor import Supervisor
@@ -140,27 +170,46 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     if supervise:               # off only for analysis runs (tests of the law under faults)
         node.attach_supervisor(supervisor)
     timing = None
+    completed = False
+    bridge = None
     wall0 = time.perf_counter()
     try:
+        # as deployed: every device checked and configured over SDO, then NMT START
+        # (hdfra_rt.commissioning; the devices start with their EDS defaults). A plant
+        # process that dies meanwhile ends the wait at once (an emulated guest needs tens of
+        # seconds just to start Python: hence the long boot wait there)
+        def boot_status(line: str) -> None:
+            if proc is not None and not proc.alive():
+                raise DeviceError(proc.exit_description())
+
         try:
-            # as deployed: every device checked and configured over SDO, then NMT START
-            # (hdfra_rt.commissioning; the devices start with their EDS defaults)
             commission(bus, ctrl_cfg, profile, schedule=schedule,
-                       boot_timeout_s=BOOT_TIMEOUT_S if transport == "virtual" else 300.0,
-                       progress=lambda line: None)
-            node.send_heartbeat()
+                       boot_timeout_s=BOOT_TIMEOUT_S if proc is None else 300.0, progress=boot_status)
         except DeviceError:
-            if proc is not None and proc.poll() is not None:
-                raise DeviceError(f"the plant process exited: {proc.stderr.read().strip()[-500:]}") from None
+            if proc is not None and not proc.alive():
+                raise DeviceError(proc.exit_description()) from None
             raise
+        # the valves' heartbeat consumer is armed: keep it fed until the loop's first substep
+        bridge = start_heartbeat_bridge(node, rt=mode == "realtime" and bool(rt_priority))
         node.lockstep = mode == "lockstep"
         # without injected faults no frame is lost: lockstep waits for every answer
         node.expect_losses = injector is not None
         node.lockstep_timeout_s = 2.0 if transport == "virtual" else 30.0
         node.burst_gap_s = 0.005      # a floor: the node adapts it to the machine's speed
-        timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress)
+        try:
+            timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress,
+                               on_runtime=proc.stop_runtime_on_exit if proc is not None else None)
+        except UserError:
+            if proc is not None and proc.exited_early:
+                raise DeviceError(proc.exit_description()) from None
+            raise
+        completed = True
     finally:
-        node.safe_stop()
+        if bridge is not None:
+            bridge.stop()
+        if proc is not None:
+            proc.expect_exit()
+        node.safe_stop()                # the plant still listens: the valves see the safe state
         wall = time.perf_counter() - wall0
         bus_stats = node.bus_stats()
         bus_stats["adapter"] = bus.stats.as_dict()
@@ -169,20 +218,31 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
             sim.stop()
             sim.join(10.0)
         if proc is not None:
-            try:
-                proc.wait(60.0)
-            except subprocess.TimeoutExpired:
-                proc.terminate()
-                proc.wait(10.0)
+            if completed:
+                proc.finish(60.0)       # it ends by itself when the SYNCs stop (truth saved)
+            else:
+                proc.stop()             # interrupted or failed: SIGTERM now (it still saves its truth)
     if sim is not None and sim.error is not None:
         raise RuntimeError(f"the plant simulator failed: {type(sim.error).__name__}: {sim.error}") from sim.error
-    truth = sim.ground_truth() if sim is not None else _load_truth(truth_path, proc)
+    try:
+        truth = sim.ground_truth() if sim is not None else _load_truth(truth_path, proc)
+    finally:
+        if proc is not None:
+            proc.cleanup()
     res = _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mode, table, truth, rec,
                               node, wall, bus_stats, schedule, timing)
     res.summary["bus_profile"] = profile.name
     res.summary["safety"] = supervisor.results()
     res.summary["faults"] = _fault_results(injector, supervisor, timing, h, truth, sim)
     return res
+
+
+def _plant_priority(mode: str, rt_priority: int | None) -> int | None:
+    """Real time with a SCHED_FIFO controller: the plant process runs SCHED_FIFO too, just
+    below it (it must answer each SYNC within the controller's answer window)."""
+    if mode != "realtime" or not rt_priority:
+        return None
+    return max(1, int(rt_priority) - 10)
 
 
 def _fault_results(injector, supervisor, timing, h, truth, sim) -> list[dict]:
@@ -217,13 +277,12 @@ def _fault_results(injector, supervisor, timing, h, truth, sim) -> list[dict]:
 
 def _load_truth(path, proc) -> dict:
     if not path or not os.path.exists(path):
-        err = proc.stderr.read() if proc is not None and proc.stderr else ""
-        raise DeviceError(f"the plant process left no ground truth ({err.strip()[-300:]})")
+        raise DeviceError(f"the plant process left no ground truth ({proc.exit_description() if proc else ''})")
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
 
 
-def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress) -> dict:
+def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_runtime=None) -> dict:
     """The node inside hdfra_rt.rt's loop: absolute deadlines on the monotonic clock
     (realtime) or a simulated clock that never sleeps (lockstep). Either way the run
     leaves a timing log; its figures are returned (wall-clock ones only mean something
@@ -242,6 +301,8 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress) -> dic
     clock = rtloop.SimClock() if mode == "lockstep" else None
     rt = Runtime(sched, lambda _s: rtloop.PyWorkerAdapter(node), settings=settings, timing_log=path,
                  max_cycles=n, progress=False, clock=clock, install_signals=False)
+    if on_runtime is not None:
+        on_runtime(rt)                  # e.g. the plant process's watcher may stop it
     result = rt.run()
     if result.stop_reason != "done":
         raise UserError(f"the controller loop stopped early: {result.stop_reason}")
@@ -249,6 +310,26 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress) -> dic
     figures["log"] = path
     figures["clock"] = "simulated" if mode == "lockstep" else "monotonic"
     return figures
+
+
+def substeps_of_syncs(t: np.ndarray, counter: np.ndarray, h: float, wrap: int = 240) -> np.ndarray:
+    """Real time: the controller's substep index of each SYNC the plant saw, from the
+    plant's receive times ``t`` and the SYNC counters (1..wrap, = substep % wrap + 1).
+
+    Time alone is not enough: the first SYNC can leave late (the loop's first wake-up
+    on a loaded machine: 10-30 ms measured) while the loop then returns to its grid, so
+    "time since the first SYNC" undercounts every later substep by that lateness, and
+    the metrics would compare the arm with the reference that many ms off. The counter
+    fixes the substep modulo ``wrap``; the time, good to far better than wrap/2 substeps,
+    picks the turn."""
+    t = np.asarray(t, dtype=float)
+    if t.size == 0:
+        return np.zeros(0, dtype=int)
+    k_time = np.round((t - t[0]) / h).astype(np.int64)
+    c = np.asarray(counter, dtype=np.int64) - 1
+    offset = int(np.median((c - k_time) % wrap))          # the first SYNC's lateness, in substeps
+    k = k_time + offset
+    return k + ((c - k + wrap // 2) % wrap) - wrap // 2
 
 
 def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mode, table, truth, rec, node,
@@ -259,12 +340,12 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
     qd = np.asarray(truth["qd"])
     # truth row n is the plant at the n-th SYNC. Lockstep: SYNC n is substep n. Real time:
     # after an overrun the loop skips periods, so the substep of a row comes from its
-    # time since the first SYNC (the plant integrates against the wall clock)
+    # SYNC's time and counter (the plant integrates against the wall clock)
     if mode == "lockstep":
         idx = np.arange(1, min(len(t_all), rec.n))
         k_of = idx.copy()
     else:
-        k_all = np.round((t_all - t_all[0]) / h).astype(int)
+        k_all = substeps_of_syncs(t_all, np.asarray(truth["sync_counter"]), h)
         idx = np.nonzero((k_all >= 1) & (k_all < rec.n))[0]
         k_of = k_all[idx]
     t = k_of * h

@@ -15,9 +15,10 @@ from .plant.params import PLANT_SCHEMA, load_plant_params, resolve_key
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--transport", choices=("direct", "virtual", "socketcan"), default="direct",
+    p.add_argument("--transport", choices=("direct", "virtual", "socketcan", "process"), default="direct",
                    help="direct: in-process, no bus; virtual: python-can virtual bus (threads); "
-                        "socketcan: a kernel CAN interface (separate processes)")
+                        "socketcan: a kernel CAN interface (separate processes); "
+                        "process: the plant in its own process over a local unixcan pair (no kernel CAN)")
     p.add_argument("--channel", default=None, help="bus channel (virtual: any name; socketcan: vcan0, can0)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: the plant advances one substep per SYNC; realtime: wall clock")
@@ -37,8 +38,9 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", help="write plots (PNG) and data (.npz) here")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--capture", metavar="PATH", help="candump .log capture of every frame (bus transports)")
-    p.add_argument("--rt-priority", type=number(1, 99, integer=True), default=None, metavar="N",
-                   help="SCHED_FIFO priority of the controller loop (realtime mode)")
+    p.add_argument("--rt-priority", type=number(0, 99, integer=True), default=None, metavar="N",
+                   help="SCHED_FIFO priority of the controller loop (realtime mode; default: none, "
+                        "80 on the two-process transports, whose plant runs at N - 10; 0 = none)")
 
 
 def split_overrides(items: list[str]) -> tuple[dict, dict]:

@@ -408,6 +408,7 @@ def wait_for_nodes(link: SdoLink, nodes: Mapping[str, int], timeout_s: float,
         sdo_seen.add(can_id - 0x580)
         link.wake()
 
+    probe_error: list[str] = []             # why the last probe could not be sent, if it could not
     for nid in boots:
         link.network.subscribe(0x580 + nid, on_sdo)
     link.watch_heartbeats(boots)
@@ -434,12 +435,21 @@ def wait_for_nodes(link: SdoLink, nodes: Mapping[str, int], timeout_s: float,
             if now - t0 >= timeout_s:
                 raise CommissioningError(
                     f"{_names(missing)} never appeared within {timeout_s:g} s (bus.boot_timeout_s): no boot-up, "
-                    "heartbeat or SDO answer (powered? node id, bit rate, termination?)",
+                    "heartbeat or SDO answer (powered? node id, bit rate, termination?)"
+                    + (f"; the last probe could not be sent: {probe_error[0]}" if probe_error else ""),
                     kind="boot_timeout", node=missing[0].node if len(missing) == 1 else None,
                     node_id=missing[0].node_id if len(missing) == 1 else None)
             if now >= next_probe:
+                # a probe nobody can take yet (the other end of a local bus not up, a bus
+                # with no node to acknowledge) is not an error while we wait for the nodes
+                import can
+
                 for b in missing:
-                    _send_or_fail(link.probe, b.node_id, what=f"{b.node} (0x{b.node_id:02X}): SDO probe")
+                    try:
+                        link.probe(b.node_id)
+                        probe_error.clear()
+                    except can.CanError as exc:
+                        probe_error[:] = [str(exc)]
                 next_probe = now + STATUS_EVERY_S
             if now >= next_status:
                 waited = f"{now - t0:.0f} s" + ("" if timeout_s == float("inf") else f" of {timeout_s:g} s")

@@ -168,7 +168,7 @@ class Runtime:
                  max_cycles: int | None = None, progress: TextIO | bool | None = None,
                  ring_capacity: int = 1 << 16, ring_policy: str | None = None,
                  flush_interval_s: float = 0.1, keep_records: bool = False,
-                 start_delay_s: float = 0.05, extra_header: dict | None = None,
+                 start_delay_s: float = 0.01, extra_header: dict | None = None,
                  warn: Callable[[str], None] | None = None, install_signals: bool = True):
         self.schedule = schedule
         self.worker_factory = worker_factory
@@ -192,6 +192,14 @@ class Runtime:
         self.install_signals = install_signals
         self.loop: Any = None
         self.worker: Any = None
+        self._stop_requested = False
+
+    def request_stop(self) -> None:
+        """Stop the loop before its next cycle (any thread; before run() too: then the
+        loop stops at once). The run ends with stop_reason "request"."""
+        self._stop_requested = True
+        if self.loop is not None:
+            self.loop.request_stop()
 
     def header(self, applied: RtApplied, start_ns: int) -> dict:
         return {
@@ -243,20 +251,27 @@ class Runtime:
                 self.clock, worker, ring, self.schedule.substep_ns, self.schedule.substeps,
                 self.schedule.spin_ns, int(self.max_cycles or 0), duration_ns,
                 self.ring_policy == "block")
-            start_ns = self.clock.now_ns() + int(self.start_delay_s * 1e9)
-            writer = TimingLogWriter(ring, self.timing_log, self.header(applied, start_ns),
-                                     keep=self.keep_records, flush_interval_s=self.flush_interval_s,
-                                     avoid_cpu=self.settings.cpu)
-            writer.start()
+            if self._stop_requested:
+                self.loop.request_stop()
+            header = self.header(applied, 0)     # the slow parts (git, host) before the clock starts
             stream = self._progress_stream()
-            if stream is not None:
-                progress = ProgressThread(self.loop, worker, self.schedule, stream,
-                                          avoid_cpu=self.settings.cpu)
-                progress.start()
             if self.install_signals:
                 _loop.install_signal_handlers()
             try:
                 with GcFrozen(self.settings.gc_freeze), SwitchInterval(self.settings.switch_interval_s):
+                    # the first deadline is taken after everything slow (the header,
+                    # gc.freeze): taken before, the first cycle began 10-50 ms late on a
+                    # loaded machine and counted as an overrun in every run (measured)
+                    start_ns = self.clock.now_ns() + int(self.start_delay_s * 1e9)
+                    header["start_ns"] = start_ns
+                    writer = TimingLogWriter(ring, self.timing_log, header,
+                                             keep=self.keep_records, flush_interval_s=self.flush_interval_s,
+                                             avoid_cpu=self.settings.cpu)
+                    writer.start()
+                    if stream is not None:
+                        progress = ProgressThread(self.loop, worker, self.schedule, stream,
+                                                  avoid_cpu=self.settings.cpu)
+                        progress.start()
                     reason = self.loop.run(start_ns)
             finally:
                 if self.install_signals:

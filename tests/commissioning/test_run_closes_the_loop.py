@@ -4,8 +4,12 @@ project's plant physics: canopen_arm.CanopenArm) commissions them over SDO, star
 and closes the loop in real time: the controller activates on their standard TPDOs, its
 codec rejects not a single frame, and the valves drive the plant with its set-points.
 
-Real time on a shared machine: the devices answer every SYNC from a Python thread, so a
-late frame is possible; the assertions are about the frames and the loop, not timing."""
+Real time on a shared machine: the devices answer every SYNC from Python threads (canopen's
+notifier and the arm's SYNC handler), which on a 2-core machine run up to twice slower than
+the 1 kHz SYNC (measured: about 2 ms per SYNC), so the valves' RPDO deadline (20 ms) is
+switched off here: a Python stand-in falling behind is not what this test is about. The
+watchdog itself is tested on the firmware models (tests/hil). The assertions are about
+the frames and the loop, not timing."""
 from __future__ import annotations
 
 import numpy as np
@@ -41,7 +45,7 @@ def test_hdfra_rt_run_closes_the_loop_on_independent_canopen_devices(arm, bus_sp
                                                                      plant, monkeypatch, capsys, profile_name):
     _NODES.clear()
     monkeypatch.setattr(run_cmd, "CONTROLLER_HOOK", (__name__, "_recording_worker"))
-    cfg = config_file(bus={"profile": profile_name})
+    cfg = config_file(bus={"profile": profile_name, "valve_rpdo_timeout_ms": 0})
     profile = settings_of(cfg).profile()
     devices = arm(profile, plant=plant, substep_s=profile.schedule().substep_s)
     rc = main(["run", "--bus", bus_spec, "--config", str(cfg), "--duration", str(DURATION_S), "--progress", "off"])
