@@ -8,6 +8,7 @@ import argparse
 import sys
 
 from ..cli_common import write_json
+from ..cli_types import number
 from ..errors import UserError
 
 
@@ -25,7 +26,7 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--config", required=True, metavar="FILE", help="controller configuration ([bus], [schedule])")
     p.add_argument("--bus-profile", metavar="NAME", help="bus profile (default: the configuration's bus.profile)")
     p.add_argument("--dry-run", action="store_true", help="read and check only: write nothing, start nothing")
-    p.add_argument("--boot-timeout", type=float, default=None, metavar="S",
+    p.add_argument("--boot-timeout", type=number(0.0, 86400.0, unit="s"), default=None, metavar="S",
                    help="wait this long for the nodes (default: bus.boot_timeout_s; 0 = forever)")
     p.add_argument("--json", metavar="PATH", help="write the report as JSON ('-' = stdout), also on failure")
     p.set_defaults(func=run)
