@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 import os
-import time
 
 from .errors import DeviceError, UserError
 
@@ -76,19 +75,12 @@ def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_s
     # the boot wait: --boot-timeout, else HDFRA_BOOT_TIMEOUT_S, else bus.boot_timeout_s (0: forever)
     if boot_timeout_s is None:
         boot_timeout_s = _env_seconds("HDFRA_BOOT_TIMEOUT_S", cfg.bus["boot_timeout_s"], 0.0, 86400.0)
-    progress = None
-    if boot_status is not None:
-        last = [-math.inf]
-
-        def progress(line: str) -> None:       # commissioning's status line every second
-            now = time.monotonic()
-            if now - last[0] >= boot_status_every_s:
-                last[0] = now
-                boot_status(line)
     # every device checked and configured over SDO, then NMT START (nothing is started if
     # any device fails: a one-line CommissioningError, exit 2; nodes that never came: exit 3)
-    commission(bus, cfg, profile, schedule=bus_schedule, progress=progress,
-               boot_timeout_s=math.inf if boot_timeout_s == 0 else boot_timeout_s)
+    # (the boot wait's status line every boot_status_every_s)
+    commission(bus, cfg, profile, schedule=bus_schedule, progress=boot_status,
+               boot_timeout_s=math.inf if boot_timeout_s == 0 else boot_timeout_s,
+               status_every_s=boot_status_every_s)
     # the heartbeat keeps going while the loop is set up (it stops at the first substep)
     from .heartbeat_bridge import start_heartbeat_bridge
 

@@ -56,7 +56,7 @@ def run_direct_bench(quick: bool = False, repeats: int = 3) -> dict:
     """The compiled direct loop on a CC nominal case (10 s, or 2 s scaled when quick)."""
     import numpy as np
 
-    from .closed_loop import run_direct
+    from .closed_loop import compiled_config, run_direct
     from .plant.model import Plant
     from .scenarios import get_scenario
 
@@ -65,10 +65,11 @@ def run_direct_bench(quick: bool = False, repeats: int = 3) -> dict:
     loop_walls, loop_cpus, case_walls, cpus, plant_walls = [], [], [], [], []
     plant = Plant()
     rest = plant.reset()
-    run_direct("cc", get_scenario("paper-nominal", 0), duration_s=1.05)     # warm-up: imports, first touch
+    cfg = compiled_config()                 # the bus profile the compiled loop models
+    run_direct("cc", get_scenario("paper-nominal", 0), ctrl_cfg=cfg, duration_s=1.05)     # warm-up: imports, first touch
     for _ in range(repeats):
         c0, t0 = time.process_time(), time.perf_counter()
-        res = run_direct("cc", get_scenario("paper-nominal", 0), duration_s=duration, engine="compiled")
+        res = run_direct("cc", get_scenario("paper-nominal", 0), ctrl_cfg=cfg, duration_s=duration, engine="compiled")
         case_walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
         loop_walls.append(res.summary["wall_s"])
@@ -82,6 +83,7 @@ def run_direct_bench(quick: bool = False, repeats: int = 3) -> dict:
     scale = 10.0 / duration
     wall = min(loop_walls) * scale
     return {
+        "bus_profile": cfg.bus.profile_name,
         "duration_s": duration,
         "engine": res.summary["engine"]["name"],
         "wall_10s_s": wall,
@@ -104,13 +106,14 @@ def run_direct_parity(duration_s: float = 10.0, cases=TABLE5_CASES) -> dict:
     metric of any joint, per case and overall, and whether the runs are bit-identical."""
     import numpy as np
 
-    from .closed_loop import run_direct
+    from .closed_loop import compiled_config, run_direct
     from .scenarios import get_scenario
 
+    cfg = compiled_config()
     rows = []
     for controller, scenario in cases:
-        ref = run_direct(controller, get_scenario(scenario, 0), duration_s=duration_s, engine="python")
-        got = run_direct(controller, get_scenario(scenario, 0), duration_s=duration_s, engine="compiled")
+        ref = run_direct(controller, get_scenario(scenario, 0), ctrl_cfg=cfg, duration_s=duration_s, engine="python")
+        got = run_direct(controller, get_scenario(scenario, 0), ctrl_cfg=cfg, duration_s=duration_s, engine="compiled")
         worst = 0.0
         for key, ref_vals in ref.summary["metrics"].items():
             for a, b in zip(ref_vals, got.summary["metrics"][key]):

@@ -155,6 +155,21 @@ def fresh_mask_of(fresh_frames) -> int:
     return mask
 
 
+#: the bus profile whose devices the compiled direct loop models; on the others (cia, cia-shared:
+#: CiA 301 mapped PDOs) run_direct takes the Python device models and says so
+#: (``engine.fallback_reason``). Campaigns and the direct bench run on this profile.
+COMPILED_BUS_PROFILE = "hdfra-e2e"
+
+
+def compiled_config(config_file=None, overrides: dict | None = None):
+    """The controller configuration with the compiled direct loop's bus profile (unless the
+    overrides name another: ``bus.profile``)."""
+    over = dict(overrides or {})
+    if not any(k in over for k in ("bus.profile", "controller.bus.profile")):
+        over["bus.profile"] = COMPILED_BUS_PROFILE
+    return load_controller_config(config_file, over)
+
+
 def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantParams | None = None,
                ctrl_cfg: ControllerConfig | None = None, trajectory=None, duration_s: float | None = None,
                progress: Callable[[float], None] | None = None, device_configs=None, faults=None,

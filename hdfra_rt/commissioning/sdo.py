@@ -395,10 +395,10 @@ class CommissioningReport:
 
 # ---------------------------------------------------------------------------- boot
 def wait_for_nodes(link: SdoLink, nodes: Mapping[str, int], timeout_s: float,
-                   progress: Progress | None = None) -> list[NodeBoot]:
+                   progress: Progress | None = None, status_every_s: float = STATUS_EVERY_S) -> list[NodeBoot]:
     """Wait until every node of ``nodes`` (name -> id) has shown itself (see the module
-    docstring); ``timeout_s`` may be ``math.inf``. Raises ``CommissioningError``
-    (boot_timeout) naming the nodes still missing."""
+    docstring); ``timeout_s`` may be ``math.inf``; a status line every ``status_every_s``
+    (the missing nodes are probed once a second). Raises ``CommissioningError`` (boot_timeout) naming the nodes still missing."""
     progress = progress or stderr_lines
     boots = {nid: NodeBoot(name, nid) for name, nid in nodes.items()}
     t0 = time.monotonic()
@@ -414,7 +414,7 @@ def wait_for_nodes(link: SdoLink, nodes: Mapping[str, int], timeout_s: float,
     link.watch_heartbeats(boots)
     try:
         next_probe = t0
-        next_status = t0 + STATUS_EVERY_S
+        next_status = t0 + status_every_s
         while True:
             now = time.monotonic()
             states = link.heartbeat_states()
@@ -454,7 +454,7 @@ def wait_for_nodes(link: SdoLink, nodes: Mapping[str, int], timeout_s: float,
             if now >= next_status:
                 waited = f"{now - t0:.0f} s" + ("" if timeout_s == float("inf") else f" of {timeout_s:g} s")
                 progress(f"waiting for {len(missing)} of {len(boots)} nodes ({waited}): {_names(missing)}")
-                next_status += STATUS_EVERY_S
+                next_status += status_every_s
             link.wait_heartbeat(min(0.05, max(0.0, min(next_probe, next_status) - now)))
     finally:
         for nid in boots:
@@ -519,10 +519,19 @@ def _transfer(link: SdoLink, step: Step) -> bytes:
     verb = "writing" if step.action == "write" else "reading"
     obj = step.where()
     try:
-        if step.action == "write":
-            link.download(step.node_id, step.index, step.sub, step.encode())
-            return b""
-        return link.upload(step.node_id, step.index, step.sub)
+        for attempt in range(SDO_ATTEMPTS):
+            try:
+                if step.action == "write":
+                    link.download(step.node_id, step.index, step.sub, step.encode())
+                    return b""
+                return link.upload(step.node_id, step.index, step.sub)
+            except SdoCommunicationError as exc:
+                # the answer to another object: a late answer to an earlier request (a boot
+                # probe's, on a loaded machine) was taken for this one. Transfers are
+                # idempotent: drop what is queued and ask again
+                if "instead" not in str(exc) or attempt == SDO_ATTEMPTS - 1:
+                    raise
+        raise AssertionError("unreachable")
     except SdoAbortedError as exc:
         code = int(exc.code)
         extra = f" (value 0x{step.value & ((1 << (8 * step.size)) - 1):X}: {step.why})" if step.action == "write" \
@@ -622,7 +631,8 @@ def _settings_and_timing(cfg):
 
 def commission(bus, cfg, profile=None, *, schedule=None, dry_run: bool = False, start: bool = True,
                progress: Progress | None = None, boot_timeout_s: float | None = None,
-               on_result: Callable[[StepResult], None] | None = None) -> CommissioningReport:
+               on_result: Callable[[StepResult], None] | None = None,
+               status_every_s: float = STATUS_EVERY_S) -> CommissioningReport:
     """Commission every device node of the bus profile on the open ``bus`` (a CanBus or a
     python-can bus) with the [bus] settings of ``cfg`` (ControllerConfig, BusSettings or a
     config path): boot wait, plan, hand-back, NMT START (see the module docstring).
@@ -651,7 +661,7 @@ def commission(bus, cfg, profile=None, *, schedule=None, dry_run: bool = False, 
     try:
         with SdoLink(bus, settings["sdo_timeout_s"]) as link:
             wait = settings.boot_timeout_s if boot_timeout_s is None else boot_timeout_s
-            report.boot = wait_for_nodes(link, device_ids, wait, progress)
+            report.boot = wait_for_nodes(link, device_ids, wait, progress, status_every_s)
             report.t_boot_s = time.monotonic() - t0
             t1 = time.monotonic()
             try:

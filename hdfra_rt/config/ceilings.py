@@ -51,6 +51,8 @@ PHYSICAL: dict[str, float] = {
     "dead_volume_m3": 1.0, "cylinder_dead_volume_m3": 1.0,
     "cylinder_cap_area_m2": 1.0, "cylinder_annulus_area_m2": 1.0,
     "viscous_friction_nms_rad": 1e8, "viscous_friction_ns_m": 1e8,
+    # the controller's nominal eq. 15 model (paper form): the same limits as the plant's
+    "equivalent_volume_m3": 1.0, "load_pressure_pa": 1e8,
 }
 
 GAINS: dict[str, float] = {
@@ -65,7 +67,8 @@ GAINS: dict[str, float] = {
     # bandwidths (rad/s): a hard ceiling here, the sampling rules below the tighter one
     "beso.omega0_rad_s": 1e5, "beso.deficit_omega_rad_s": 1e5, "adrc.omega0_rad_s": 1e5,
     "sfs.observer_omega_rad_s": 1e6,
-    "beso.eta": 1e4, "beso.xi_ref_rad": 0.1, "beso.tau_gamma_s": 100.0,
+    # xi_ref 1 rad and tau_gamma 1e6 s: the paper form (paper_table4.toml: no scale, no leak)
+    "beso.eta": 1e4, "beso.xi_ref_rad": 10.0, "beso.tau_gamma_s": 1e7,
     "sfs.mode_gain": 10.0, "sfs.torque_limit_nm": 1e7,
     "fhs.lambda": 1e6, "fhs.lambda3": 1e10, "fhs.epsilon1": 10.0, "fhs.lambda1": 1e6, "fhs.lambda2": 1e6,
     "fhs.epsilon2": 10.0,

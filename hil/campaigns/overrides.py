@@ -54,13 +54,13 @@ def apply_value(over: dict, key: str, value: float, index: int | None = None, pl
 
 def build_inputs(over: dict, plant_file: str = "", config_file: str = ""):
     """(PlantParams, ControllerConfig, DeviceConfigs, [fault spec]) for an override mapping."""
-    from hdfra_rt.config.controller import load_controller_config
-
+    from ..closed_loop import compiled_config
     from ..devices import DeviceConfigs
     from ..plant.params import load_plant_params
 
     plant = load_plant_params(plant_file or None, {f"plant.{k}": v for k, v in over.get("plant", {}).items()})
-    ctrl = load_controller_config(config_file or None, dict(over.get("controller", {})))
+    # the compiled direct loop's bus profile unless the campaign names another (bus.profile)
+    ctrl = compiled_config(config_file or None, dict(over.get("controller", {})))
     by_type: dict[str, dict[str, Any]] = {}
     for k, v in over.get("devices", {}).items():
         typ, _, fld = k.partition(".")

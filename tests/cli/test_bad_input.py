@@ -30,7 +30,7 @@ CASES = [
     ("hdfra-hil", ["run", "--out", "{file}"], 2, "is a file, expected a folder"),
     ("hdfra-hil", ["run", "--transport", "virtual", "--capture", "/proc/x.log"], 2, "--capture /proc/x.log: cannot write"),
     ("hdfra-hil", ["run", "--seed", "-1"], 2, "argument --seed: -1 is out of range"),
-    ("hdfra-hil", ["run", "--fault", "drop:0.05"], 2, "faults need a bus transport"),
+    ("hdfra-hil", ["run", "--fault", "crc:0.1"], 2, "crc needs a bus transport"),
     ("hdfra-hil", ["run", "--transport", "virtual", "--fault", "estop@5s", "--duration", "2"], 2,
      "onset 5 s is not within the run"),
     ("hdfra-hil", ["run", "--set", "controller.beso.omega0_rad_s=1e30"], 2, "beso.omega0_rad_s: value 1e+30 violates"),

@@ -109,12 +109,15 @@ def short_reference(monkeypatch):
 
 
 def test_a_boot_timeout_names_the_silent_nodes_with_status_lines_meanwhile():
+    from hdfra_rt.commissioning.sdo import CommissioningError
+
     lines = []
-    with pytest.raises(NotReadyError, match="no boot-up heartbeat within 0.35 s") as exc:
+    with pytest.raises(CommissioningError, match="never appeared within 0.35 s") as exc:
         _worker(f"virtual:boot-{uuid.uuid4().hex[:6]}", boot_timeout_s=0.35, boot_status_every_s=0.1,
-                boot_status=lambda missing, waited: lines.append((missing, waited)))
-    assert exc.value.exit_code == 3 and "ValveJ1" in str(exc.value)
-    assert len(lines) >= 2 and "EncoderJ2" in lines[0][0] and lines[-1][1] > lines[0][1]
+                boot_status=lines.append)
+    # not ready (exit 3: the unit restarts), naming every silent node; status lines meanwhile
+    assert exc.value.exit_code == 3 and "ValveJ1 (0x10)" in str(exc.value) and "StrainL3 (0x40)" in str(exc.value)
+    assert lines and all("waiting for 10 of 10 nodes" in ln and "EncoderJ2" in ln for ln in lines), lines
 
 
 def test_boot_timeout_zero_waits_for_nodes_that_power_up_late():
@@ -133,8 +136,7 @@ def test_boot_timeout_zero_waits_for_nodes_that_power_up_late():
     bus = None
     try:
         t0 = time.perf_counter()
-        bus, node = _worker(spec, boot_timeout_s=0, boot_status_every_s=0.2,
-                            boot_status=lambda missing, waited: lines.append((missing, waited)))
+        bus, node = _worker(spec, boot_timeout_s=0, boot_status_every_s=0.2, boot_status=lines.append)
         waited = time.perf_counter() - t0
         node.safe_stop()
     finally:
@@ -143,4 +145,4 @@ def test_boot_timeout_zero_waits_for_nodes_that_power_up_late():
         if bus is not None:
             bus.shutdown()
     assert waited >= 3.0 and len(lines) >= 3
-    assert len(lines[0][0]) == 10          # every device node was missing at first
+    assert "waiting for 10 of 10 nodes" in lines[0], lines      # every device node was missing at first

@@ -97,7 +97,7 @@ def test_an_abort_keeps_its_code_and_where(arm, controller_bus, config_file, set
 @pytest.mark.parametrize("argv,expected", [
     (["--config", "nope.toml"], "nope.toml"),
     (["--bus-profile", "nope"], "unknown bus profile 'nope'"),
-    (["--boot-timeout", "-1"], "--boot-timeout -1"),
+    (["--boot-timeout", "-1"], "--boot-timeout: -1 s is out of range"),
 ], ids=["config-file", "bus-profile", "boot-timeout"])
 def test_bad_options_are_one_line_exit_2(bus_spec, config_file, capsys, argv, expected):
     cfg = config_file()

@@ -4,28 +4,32 @@ The Python path (DeviceSet + CompiledPlant.step + Controller.step_arrays) is the
 reference: with the same seed the compiled loop draws the same noise and must give the
 same trajectory, currents, diagnostics and controller status, bit for bit, with and
 without TPDO loss and with non-default device configs. Where it cannot run a case it
-says why, and run_direct takes the Python path explicitly.
+says why, and run_direct takes the Python path explicitly. It models the hdfra-e2e
+devices (COMPILED_BUS_PROFILE); on cia the Python path runs, named as the reason.
 """
 import numpy as np
 import pytest
+
+from hdfra_rt.config.controller import load_controller_config
 
 from firmware_model.encoder import EncoderConfig
 from firmware_model.pressure import PressureConfig
 from firmware_model.strain import StrainConfig
 from firmware_model.valve import ValveConfig
 from hdfra_rt.errors import UserError
-from hil.closed_loop import run_direct
+from hil.closed_loop import COMPILED_BUS_PROFILE, compiled_config, run_direct
 from hil.devices import DeviceConfigs
 from hil.scenarios import get_scenario
 
 DURATION_S = 1.3
+CFG = compiled_config()
 FIELDS = ("gamma", "current", "diag", "x3_true", "modal", "d_acc", "status")
 
 
 def _both(controller, scenario="paper-nominal", seed=0, **kw):
     out = {}
     for engine in ("python", "compiled"):
-        out[engine] = run_direct(controller, get_scenario(scenario, seed), duration_s=DURATION_S,
+        out[engine] = run_direct(controller, get_scenario(scenario, seed), ctrl_cfg=CFG, duration_s=DURATION_S,
                                  engine=engine, **kw)
     return out["python"], out["compiled"]
 
@@ -58,7 +62,7 @@ def test_tpdo_loss_is_the_same_on_both_paths_and_changes_the_run():
     # 5 % of about 3 TPDOs per substep over 1300 substeps; EncoderJ2 at 100 Hz for 0.3 s
     assert 120 < total < 280
     assert 5 <= targeted <= 30
-    clean = run_direct("cc", get_scenario("paper-nominal", 0), duration_s=DURATION_S)
+    clean = run_direct("cc", get_scenario("paper-nominal", 0), ctrl_cfg=CFG, duration_s=DURATION_S)
     assert not np.array_equal(clean.gamma, got.gamma)
 
 
@@ -69,18 +73,18 @@ def test_non_default_device_configs_are_followed_identically():
                             strain=StrainConfig(noise_sigma=2e-7))
     ref, got = _both("cc", "paper-disturbed", 2, device_configs=configs)
     _assert_identical(ref, got)
-    default = run_direct("cc", get_scenario("paper-disturbed", 2), duration_s=DURATION_S)
+    default = run_direct("cc", get_scenario("paper-disturbed", 2), ctrl_cfg=CFG, duration_s=DURATION_S)
     assert not np.array_equal(default.gamma, got.gamma)
 
 
 def test_a_device_level_fault_falls_back_to_the_python_path_and_says_why():
-    res = run_direct("cc", get_scenario("paper-nominal", 0), duration_s=DURATION_S,
+    res = run_direct("cc", get_scenario("paper-nominal", 0), ctrl_cfg=CFG, duration_s=DURATION_S,
                      faults=["sensor-stuck:pressure-J1@0.5s"])
     assert res.summary["engine"]["name"] == "python"
     assert "sensor-stuck" in res.summary["engine"]["fallback_reason"]
     assert res.summary["faults"][0]["onset_s"] == pytest.approx(0.5)
     with pytest.raises(UserError, match="compiled direct loop cannot run this case.*sensor-stuck"):
-        run_direct("cc", get_scenario("paper-nominal", 0), duration_s=DURATION_S, engine="compiled",
+        run_direct("cc", get_scenario("paper-nominal", 0), ctrl_cfg=CFG, duration_s=DURATION_S, engine="compiled",
                    faults=["sensor-stuck:pressure-J1@0.5s"])
 
 
@@ -94,17 +98,28 @@ def test_another_plant_class_is_refused_by_name():
     class OtherPlant:
         pass
 
-    devices = DeviceSet()
+    cfg = compiled_config()
+    devices = DeviceSet(bus=cfg.bus)
     devices.boot(0.0, start_operational=True)
-    ctrl = make_controller("cc", load_controller_config())
+    ctrl = make_controller("cc", cfg)
     assert unsupported_reason(devices, Plant().sim, ctrl) is None
     assert "OtherPlant" in unsupported_reason(devices, OtherPlant(), ctrl)
-    assert "not booted" in unsupported_reason(DeviceSet(), Plant().sim, ctrl)
+    assert "not booted" in unsupported_reason(DeviceSet(bus=cfg.bus), Plant().sim, ctrl)
+
+
+def test_on_the_cia_profile_the_python_device_models_run_and_the_result_says_why():
+    cia = load_controller_config(None, {"bus.profile": "cia"})
+    res = run_direct("cc", get_scenario("paper-nominal", 0), ctrl_cfg=cia, duration_s=DURATION_S)
+    assert res.summary["engine"]["name"] == "python"
+    assert "bus profile cia" in res.summary["engine"]["fallback_reason"]
+    with pytest.raises(UserError, match="cannot run this case: bus profile cia"):
+        run_direct("cc", get_scenario("paper-nominal", 0), ctrl_cfg=cia, duration_s=0.3, engine="compiled")
+    assert COMPILED_BUS_PROFILE == CFG.bus.profile_name == "hdfra-e2e"
 
 
 def test_frame_faults_other_than_drop_need_a_bus_transport():
     with pytest.raises(UserError, match="crc needs a bus transport"):
-        run_direct("cc", get_scenario("paper-nominal", 0), duration_s=DURATION_S, faults=["crc:0.1"])
+        run_direct("cc", get_scenario("paper-nominal", 0), ctrl_cfg=CFG, duration_s=DURATION_S, faults=["crc:0.1"])
 
 
 def test_disturbance_table_equals_the_per_step_disturbance():
