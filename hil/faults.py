@@ -406,6 +406,7 @@ class FaultInjector:
         self.controller_killed = False
         self.t = 0.0
         self.n = -1
+        self._synced = False                     # the loop's first SYNC seen
         self._extra: list = []                   # device-hook frames for the next on_sync
 
     # ------------------------------------------------------------------ device level
@@ -531,6 +532,7 @@ class FaultInjector:
         """The frames of SYNC ``n`` (node time ``t``) after the frame-level faults;
         device-hook frames (EMCY of an injected E-stop, the EStop frames) first."""
         self.n, self.t = n, t
+        self._synced = True
         out = self._extra + list(frames)
         self._extra = []
         for st in self.states:
@@ -539,7 +541,11 @@ class FaultInjector:
 
     def filter_async(self, t: float, frames: list) -> list:
         """Frames sent outside a SYNC (responses to NMT, EMCY on reception): the faults
-        that do not need the SYNC clock (drop, silence, corruption)."""
+        that do not need the SYNC clock (drop, silence, corruption). Before the first SYNC
+        (boot-up, SDO commissioning) nothing is touched: a fault is a condition of the
+        running loop; commissioning's own errors have their tests (tests/commissioning)."""
+        if not self._synced:
+            return list(frames)
         out = list(frames)
         for st in self.states:
             if st.f.kind in ("drop", "duplicate", "crc", "stuck-counter", "timeout", "node-silence",

@@ -201,6 +201,7 @@ class PlantSimulator:
         self._plant_steps = 0           # integrator steps done (realtime bookkeeping)
         self._t_dev = 0.0               # node time for asynchronous frames
         self._t0 = 0.0
+        self._t_loop0: float | None = None   # node time of the first SYNC (real time)
         self._stop = threading.Event()
         self.ready = threading.Event()
         self._thread: threading.Thread | None = None
@@ -352,7 +353,7 @@ class PlantSimulator:
             self._t_dev = t
         frames = self.devices.on_frame(fid, data, self._t_dev)
         if self.injector is not None and frames:
-            frames = self.injector.filter_async(self._t_dev, frames)
+            frames = self.injector.filter_async(self._loop_time(self._t_dev), frames)
         self._send(frames)
         return False
 
@@ -384,21 +385,30 @@ class PlantSimulator:
         else:
             t = time.monotonic() - self._t0
             self._advance_to(t)
+            if self._t_loop0 is None:
+                self._t_loop0 = t
         self._t_dev = t
+        # faults and the disturbance run on the loop's time: from its first SYNC (in real
+        # time the plant starts before commissioning, which takes about a second)
+        tl = self._loop_time(t)
         truth = self._truth.read(sim)
         devices = self.devices
         inj = self.injector
         if inj is not None:
-            inj.before_sync(n, t, devices)
+            inj.before_sync(n, tl, devices)
         res, counter = devices.on_sync(data, n, truth, t)
         self.n_sync = n + 1
-        self._send(inj.on_sync(n, t, res.frames, devices) if inj is not None else res.frames)
-        d_acc, d_rate = self.scenario.disturbance(t, n)
+        self._send(inj.on_sync(n, tl, res.frames, devices) if inj is not None else res.frames)
+        d_acc, d_rate = self.scenario.disturbance(tl, n)
         sim.set_disturbance(d_acc, d_rate)
         self._record(t, counter, truth, d_acc, d_rate)
         if self.mode == "lockstep":
             sim.step(devices.advance(self.substep_s), self.substep_s)
             self._plant_steps += self.steps_per_substep
+
+    def _loop_time(self, t: float) -> float:
+        """Node time ``t`` on the loop's clock (lockstep: the same)."""
+        return t - self._t_loop0 if self._t_loop0 is not None else t
 
     def _advance_to(self, t: float) -> None:
         """Realtime: integrate in whole integrator steps up to node time ``t``."""

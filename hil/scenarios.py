@@ -72,7 +72,7 @@ def reference_start(trajectory=PAPER_TRAJECTORY) -> tuple[float, float, float]:
     """The desired joint angles at t = 0."""
     from hdfra_rt.reference import reference_table
 
-    return tuple(float(x) for x in reference_table(trajectory, 0.0, 0.01)[0, :, 0])
+    return tuple(float(x) for x in reference_table(trajectory, 0.01, 0.01)[0, :, 0])   # row 0: t = 0
 
 
 def get_scenario(name: str, seed: int = 0) -> Scenario:

@@ -203,6 +203,23 @@ def controller_worker_factory(cycles: int) -> Callable[[Schedule, Any, Any], Any
     return make
 
 
+def replay_tx_frames(cycles: int) -> tuple[int, int]:
+    """The fewest and the most frames the replay worker sends in ``cycles`` substeps and
+    its safe stop: a SYNC and the Command frames of the configured profile's loop schedule
+    per substep, then one per Command frame. A range, not a number: after an overrun the
+    loop skips periods, and the skipped substeps' frames (more or fewer than the average)
+    are not sent."""
+    from ..can.codec import ControllerCodec
+    from ..config.controller import load_controller_config
+    from .bench_worker import bench_frames
+
+    cfg = load_controller_config()
+    codec = ControllerCodec(cfg.bus.profile(), bus=cfg.bus)
+    _echo, due = bench_frames(cfg.bus.profile(), codec, cfg.major_period_s, cfg.substeps)
+    per = [1 + len(d) for d in due]
+    return cycles * min(per) + codec.n_tx, cycles * max(per) + codec.n_tx
+
+
 def _bench_ids() -> tuple[tuple[int, ...], tuple[int, ...]]:
     """(ids the controller's endpoint receives, ids the stand-in plant receives): the
     configured bus profile's pressure frames, and its SYNC and Command frames."""

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("hdfra_rt.can.frameio", reason="compiled frame I/O not built")
 from hdfra_rt.cli import main  # noqa: E402
-from hdfra_rt.rt.bench_loop import run_loop_bench, summarize_runs  # noqa: E402
+from hdfra_rt.rt.bench_loop import replay_tx_frames, run_loop_bench, summarize_runs  # noqa: E402
 
 CYCLES = 200
 
@@ -20,9 +20,10 @@ def test_repeat_and_compare_report_each_run_the_medians_and_the_ratio():
     for run in r["runs"] + r["python_path"]["runs"]:
         assert run["cycles"] == CYCLES and set(run["compute_us"]) == {"p50", "p99", "p999", "max"}
         fio = run["frame_io"]
-        # SYNC + setpoints per substep (+ the safe stop); the stand-in devices (a thread of
-        # their own) answer each SYNC with 3 frames, most of them drained by the end
-        assert fio["tx_frames"] + fio["tx_buffer_full"] + fio["tx_errors"] == 2 * CYCLES + 1
+        # SYNC + the profile's Command frames per substep (+ the safe stop); the stand-in
+        # devices (a thread of their own) answer each SYNC with 3 frames, most drained by the end
+        lo, hi = replay_tx_frames(CYCLES)
+        assert lo <= fio["tx_frames"] + fio["tx_buffer_full"] + fio["tx_errors"] <= hi
         assert 3 * CYCLES // 2 <= fio["rx_frames"] <= 3 * CYCLES and fio["rx_error_frames"] == 0
     assert [run["path"] for run in r["python_path"]["runs"]] == ["python-can", "python-can"]
     m = r["median"]

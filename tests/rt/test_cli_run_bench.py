@@ -30,7 +30,7 @@ def test_run_with_no_devices_on_the_bus_is_a_clear_error(tmp_path, capsys):
     finally:
         del os.environ["HDFRA_BOOT_TIMEOUT_S"]
     err = capsys.readouterr().err
-    assert rc == 3 and "no boot-up heartbeat" in err and "ValveJ1" in err
+    assert rc == 3 and "never appeared within" in err and "ValveJ1" in err
     assert err.count("\n") == 1
 
 
