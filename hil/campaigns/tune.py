@@ -208,7 +208,7 @@ def write_controller_toml(path: str, spec: TuneSpec, controller_overrides: dict,
              f"# Base: {spec.sweep.config_file or 'the packaged hdfra_rt/config/controller.toml'}; "
              "load with `hdfra-hil run --config FILE`.", ""]
     section = None
-    for key in sorted(values, key=lambda k: (k.split(".")[0], k)):
+    for key in sorted(values, key=lambda k: (k.rpartition(".")[0], k)):      # one table per section
         head, _, leaf = key.rpartition(".")
         if head != section:
             if section is not None:
