@@ -4,7 +4,8 @@
 builds the composite controller with its reference, the compiled codec of the configured
 bus profile ([bus] table), the safety supervisor and the CAN node, commissions the
 devices over SDO (boot wait, identity checks, heartbeats, PDO mappings and transmission
-types, valve modes: hdfra_rt.commissioning), starts them (NMT START) and returns the node; the loop then calls its `io_and_step` every substep (SYNC, this SYNC's
+types, valve modes: hdfra_rt.commissioning), starts them (NMT START), hands the bus to the node's FrameIO (``open_io``) and returns
+the node; the loop then calls its `io_and_step` every substep (SYNC, this SYNC's
 process data, controller, safety chain, setpoints) and `safe_stop` at the end.
 
 The reference is the paper's trajectory by default ([reference] of the controller file is
@@ -89,6 +90,9 @@ def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_s
     # any device fails: a one-line CommissioningError, exit 2; nodes that never came: exit 3)
     commission(bus, cfg, profile, schedule=bus_schedule, progress=progress,
                boot_timeout_s=math.inf if boot_timeout_s == 0 else boot_timeout_s)
+    # commissioning has handed the bus back: the loop's frames go through a FrameIO from
+    # here on (raw on SocketCAN/unixcan: no GIL, no Python object per frame)
+    node.open_io()
     # the heartbeat keeps going while the loop is set up (it stops at the first substep)
     from .heartbeat_bridge import start_heartbeat_bridge
 

@@ -37,7 +37,11 @@ class HeartbeatBridge(threading.Thread):
         while not self._halt.wait(self.period_s):
             if getattr(self.node, "substeps_run", 0) > 0:
                 return                    # the loop sends the heartbeat from here on
-            self.node.send_heartbeat()
+            beat = getattr(self.node, "bridge_heartbeat", None)
+            if beat is None:
+                self.node.send_heartbeat()
+            elif not beat():              # the loop began meanwhile: never two senders at once
+                return
             self.sent += 1
 
     def stop(self) -> None:

@@ -15,21 +15,31 @@ carries it). Boot (CiA 301 / docs/hil.md "Device boot sequence"): the devices'
 boot-up or heartbeat, then NMT START all (after SDO commissioning where the caller runs
 it: hdfra_rt.commissioning); the controller is activated (bumpless) on the first substep
 where every quantity has been received.
-The decode -> controller -> encode path works on C structs; python-can calls hold the GIL.
+Every frame goes through one FrameIO (hdfra_rt.can.frameio; ``open_io``, after
+commissioning has handed the python-can bus back): RawFrameIO where the bus has a socket
+(SocketCAN, unixcan), PythonCanFrameIO otherwise (virtual). The real-time substep's I/O
+(SYNC out, the wait for its answers with ``wait_rx``, ``recv_batch`` into a preallocated
+CanFrame array, ``decode_into``) runs without the GIL on the raw path, and no Python
+object is made per frame; the setpoint frames go out through ``io.send`` from C.
+Before ``open_io`` (commissioning, the heartbeat bridge's first beat) frames go through
+the CanBus. docs/can.md "Frame I/O".
 """
 import time
 
 import can
 import numpy as np
 
-from libc.stdint cimport uint8_t, uint32_t
+from libc.stdint cimport uint8_t, uint32_t, uint64_t, int64_t
+from libc.stdlib cimport malloc, free
 from libc.string cimport memset
 from libc.math cimport isfinite
+from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 from hdfra_rt.io_types cimport Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
-from hdfra_rt.can.codec cimport ControllerCodec, RX_OK, CODEC_MAX_DLC, S_CONTROL_WORD
+from hdfra_rt.can.codec cimport ControllerCodec, RX_OK, CODEC_MAX_DLC, CODEC_MAX_TX, S_CONTROL_WORD
 from hdfra_rt.core.controllers cimport Controller
 from hdfra_rt.safety.supervisor cimport Supervisor, SAFETY_TRIPPED
+from hdfra_rt.can.frameio cimport FrameIO, CanFrame, FRAMEIO_RX_BATCH
 
 from .errors import NotReadyError
 
@@ -42,6 +52,28 @@ def _choices(db, message, signal):
     if not sig.choices:
         raise ValueError(f"DBC: {message}.{signal} has no value table")
     return {str(name): int(code) for code, name in sig.choices.items()}
+
+
+cdef enum:
+    MAX_EXPECTED = 64             # answers one SYNC may expect (a bit each in a uint64 mask)
+
+
+cdef inline double _mono_s() noexcept nogil:
+    cdef timespec ts
+    clock_gettime(CLOCK_MONOTONIC, &ts)
+    return ts.tv_sec + ts.tv_nsec * 1e-9
+
+
+cdef inline int _popcount(uint64_t m) noexcept nogil:
+    cdef int n = 0
+    while m:
+        m &= m - 1
+        n += 1
+    return n
+
+# the BusStats keys (hdfra_rt.can.bus) that a FrameIO counts too
+_ADAPTER_KEYS = ("rx_frames", "rx_filtered", "rx_remote", "rx_error_frames", "rx_errors", "drain_limit_hits",
+                 "tx_frames", "tx_buffer_full", "tx_errors", "bus_off", "error_passive")
 
 
 cdef class ControllerNode:
@@ -95,10 +127,41 @@ cdef class ControllerNode:
     cdef object clock
     cdef int cw_active
     cdef int cw_disabled
+    # the frame I/O (None until open_io) and its C tables
+    cdef FrameIO io
+    cdef object capture_thread        # RingCaptureThread writing the CanBus's capture (or None)
+    cdef CanFrame rxbuf[FRAMEIO_RX_BATCH]
+    cdef uint8_t own[2048]            # standard ids this node sends (echoes are ignored)
+    cdef uint32_t* exp_ids            # per substep of the hyperperiod: the ids its SYNC is answered with
+    cdef int* exp_start               # exp_ids[exp_start[s]:exp_start[s + 1]] are substep s's
+    cdef int* txd_idx                 # likewise the Command-frame indices due (tx_due)
+    cdef int* txd_start
+    cdef uint8_t* hbd                 # heartbeat due (hb_due)
+    cdef uint32_t tx_id[CODEC_MAX_TX]  # Command frame i: its id and DLC
+    cdef int tx_dlc[CODEC_MAX_TX]
+    cdef uint64_t err_base            # error frames / bus-off / error passive counted by the
+    cdef uint64_t busoff_base         # CanBus before open_io (commissioning)
+    cdef uint64_t passive_base
 
-    def __init__(self, bus, controller, schedule, codec=None, on_substep=None):
+    def __cinit__(self, *args, **kwargs):
+        self.exp_ids = NULL
+        self.exp_start = NULL
+        self.txd_idx = NULL
+        self.txd_start = NULL
+        self.hbd = NULL
+
+    def __dealloc__(self):
+        free(self.exp_ids)
+        free(self.exp_start)
+        free(self.txd_idx)
+        free(self.txd_start)
+        free(self.hbd)
+
+    def __init__(self, bus, controller, schedule, codec=None, on_substep=None, io=None):
         """``schedule``: the bus profile's schedule; ``codec``: the profile's
-        ``ControllerCodec`` (default: the default controller configuration's)."""
+        ``ControllerCodec`` (default: the default controller configuration's); ``io``: a
+        FrameIO already open on ``bus`` (default: ``open_io`` opens one when it is called,
+        or at the first substep or boot)."""
         self.bus = bus
         self.ctrl = controller
         self.schedule = schedule
@@ -143,6 +206,11 @@ cdef class ControllerNode:
         self.estop_id = -1 if self.codec.estop_id is None else self.codec.estop_id
         self.sync_overflow = prof.sync_counter_overflow if self.codec.sync_has_counter else 0
         self.own_ids = frozenset([self.id_sync] + [self.codec.tx_frame(i)[1] for i in range(self.codec.n_tx)])
+        self._build_tables()
+        self.io = None
+        self.capture_thread = None
+        if io is not None:
+            self.open_io(io=io)
         self.cw_active = self.cw["DEVICE_MODE_ACTIVE"]
         self.cw_disabled = self.cw["DISABLED"]
         memset(&self.meas, 0, sizeof(Measurement))
@@ -165,6 +233,84 @@ cdef class ControllerNode:
         self.burst_mean_s = 0.0
         self.clock = None
 
+    def _build_tables(self):
+        """The schedule's per-substep tuples as C arrays (read by the nogil substep)."""
+        cdef int s, j, n_exp = 0, n_tx = 0
+        memset(self.own, 0, sizeof(self.own))
+        for j in range(self.codec.n_tx):
+            self.tx_id[j] = self.codec.infos[self.codec.tx[j].msg].frame_id
+            self.tx_dlc[j] = self.codec.msgs[self.codec.tx[j].msg].dlc
+        for fid in self.own_ids:
+            if 0 <= fid < 2048:
+                self.own[fid] = 1
+        for s in range(self.hyper):
+            if len(self.expected[s]) > MAX_EXPECTED:
+                raise ValueError(f"schedule: {len(self.expected[s])} answers to one SYNC (at most {MAX_EXPECTED})")
+            n_exp += len(self.expected[s])
+            n_tx += len(self.tx_due[s])
+        self.exp_ids = <uint32_t*>malloc(max(n_exp, 1) * sizeof(uint32_t))
+        self.exp_start = <int*>malloc((self.hyper + 1) * sizeof(int))
+        self.txd_idx = <int*>malloc(max(n_tx, 1) * sizeof(int))
+        self.txd_start = <int*>malloc((self.hyper + 1) * sizeof(int))
+        self.hbd = <uint8_t*>malloc(self.hyper * sizeof(uint8_t))
+        if not (self.exp_ids and self.exp_start and self.txd_idx and self.txd_start and self.hbd):
+            raise MemoryError()
+        n_exp = n_tx = 0
+        for s in range(self.hyper):
+            self.exp_start[s] = n_exp
+            for fid in sorted(self.expected[s]):
+                self.exp_ids[n_exp] = fid
+                n_exp += 1
+            self.txd_start[s] = n_tx
+            for j in self.tx_due[s]:
+                self.txd_idx[n_tx] = j
+                n_tx += 1
+            self.hbd[s] = 1 if self.hb_due[s] else 0
+        self.exp_start[self.hyper] = n_exp
+        self.txd_start[self.hyper] = n_tx
+
+    def open_io(self, path="auto", io=None):
+        """Take the bus over for the loop: every frame from now on goes through a FrameIO
+        (raw on a socket, python-can otherwise; ``path`` as for open_frame_io). Call it once
+        commissioning has handed the bus back (nothing else may read the socket after).
+        A capture the CanBus was writing (``--capture``) continues from the FrameIO's
+        capture ring (``close_io`` flushes and closes it). Idempotent."""
+        from hdfra_rt.can.frameio import open_frame_io
+
+        if self.io is not None:
+            return self.io
+        rx_ids = getattr(self.bus, "rx_ids", None)
+        if rx_ids is None:
+            rx_ids = tuple(self.codec.rx_ids) + (() if self.estop_id < 0 else (self.estop_id,))
+        stats = getattr(self.bus, "stats", None)
+        if stats is not None:
+            self.err_base = int(stats.rx_error_frames)
+            self.busoff_base = int(stats.bus_off)
+            self.passive_base = int(stats.error_passive)
+        cap = getattr(self.bus, "capture", None)
+        self.io = io if io is not None else open_frame_io(self.bus, rx_ids=rx_ids, path=path)
+        if cap is not None:
+            from hdfra_rt.can.capture import start_ring_capture
+
+            self.bus.capture = None       # the FrameIO's ring records from now on, into the same writer
+            self.capture_thread = start_ring_capture(self.io, cap)
+        return self.io
+
+    def close_io(self):
+        """Flush and close the capture (if any). The bus itself is its opener's to shut."""
+        if self.capture_thread is not None:
+            thread, self.capture_thread = self.capture_thread, None
+            thread.stop()
+
+    @property
+    def io_path(self):
+        """"raw", "python-can", or None before open_io."""
+        return None if self.io is None else self.io.path
+
+    @property
+    def frame_io(self):
+        return self.io
+
     def attach_supervisor(self, Supervisor sup):
         """Run `sup` every substep after the controller (the fixed output chain)."""
         self.safety = sup
@@ -180,19 +326,29 @@ cdef class ControllerNode:
 
     def send_named(self, name, values):
         """Encode and send a DBC message by name (E2E applied by the codec)."""
-        data = self.codec.encode(name, values)
-        msg = can.Message(arbitration_id=self.codec.frame_id(name), data=data, is_extended_id=False)
-        if not self.dead and self.bus.send(msg) is not False:
-            self.frames_sent += 1
+        cdef bytes data = bytes(self.codec.encode(name, values))
+        self._send(<uint32_t>self.codec.frame_id(name), <const uint8_t*><char*>data, len(data))
 
     # ------------------------------------------------------------------ frames out
     cdef bint _send(self, uint32_t frame_id, const uint8_t* data, int n):
         if self.dead:
             return False
+        if self.io is not None:
+            return self._send_io(frame_id, data, n)
+        # before open_io (commissioning, the heartbeat bridge's first beat): the CanBus
         msg = can.Message(arbitration_id=frame_id, data=bytes(<uint8_t[:n]>data) if n else b"",
                           is_extended_id=False)
         ok = self.bus.send(msg)
         if ok is None or ok:
+            self.frames_sent += 1
+            return True
+        return False
+
+    cdef bint _send_io(self, uint32_t frame_id, const uint8_t* data, int n) noexcept nogil:
+        # a full queue or a failed send is the FrameIO's counter, never an exception
+        if self.dead:
+            return False
+        if self.io.send(frame_id, data, n) == 1:
             self.frames_sent += 1
             return True
         return False
@@ -205,6 +361,11 @@ cdef class ControllerNode:
         if self.codec.encode_frame(i, &self.cmd, out) == RX_OK:
             self._send(self.codec.infos[self.codec.tx[i].msg].frame_id, out,
                        self.codec.msgs[self.codec.tx[i].msg].dlc)
+
+    cdef void _send_frame_io(self, int i) noexcept nogil:
+        cdef uint8_t out[CODEC_MAX_DLC]
+        if self.codec.encode_frame(i, &self.cmd, out) == RX_OK:
+            self._send_io(self.tx_id[i], out, self.tx_dlc[i])
 
     def send_control_words(self, int word):
         """Set every valve's control word and send each frame that carries one now (on a
@@ -223,6 +384,15 @@ cdef class ControllerNode:
                 return True
         return False
 
+    def bridge_heartbeat(self):
+        """The heartbeat bridge's beat (another thread): sent only while the loop has not
+        begun. The check and the send run under the GIL, and the loop counts its first
+        substep under the GIL before its I/O leaves it, so the two never send at once."""
+        if self.substeps_run > 0:
+            return False
+        self.send_heartbeat()
+        return True
+
     def send_heartbeat(self, state=None):
         cdef uint8_t out[CODEC_MAX_DLC]
         self.codec.encode_heartbeat(self.nmt_state["OPERATIONAL"] if state is None else state, out)
@@ -236,70 +406,118 @@ cdef class ControllerNode:
             return False
         return self._send(<uint32_t>self.estop_id, out, self.codec.msgs[self.codec.i_estop].dlc)
 
-    cdef void _send_sync(self):
+    cdef void _send_sync(self) noexcept nogil:
         cdef uint8_t out[CODEC_MAX_DLC]
         cdef int n = self.codec.msgs[self.codec.i_sync].dlc
         self.codec.encode_sync(<uint8_t>(self.k % self.sync_overflow + 1) if self.sync_overflow else 0, out)
-        self._send(self.id_sync, out, n)
+        self._send_io(self.id_sync, out, n)
 
     # ------------------------------------------------------------------ frames in
-    cdef int _take(self, object msg):
+    cdef int _take(self, const CanFrame* f) noexcept nogil:
+        """One received data frame into the measurement (or the supervisor); the codec's status."""
+        cdef uint32_t fid = f.can_id
         cdef int status
-        cdef Py_ssize_t n
-        cdef const uint8_t[::1] view
-        if msg.arbitration_id in self.own_ids:
+        if fid < 2048 and self.own[fid]:
             return RX_OK                  # our own frames echoed by some interfaces
-        if msg.arbitration_id == self.estop_id:
+        if <long>fid == self.estop_id:
             # an external E-stop (another sender on the safety id): the supervisor's input
-            if self.safety is not None and len(msg.data) > 0:
-                raw = bytes(msg.data)
-                view = raw
-                self.safety.on_frame(<uint32_t>msg.arbitration_id, &view[0], <int>len(raw),
-                                     self.k * self.substep_s)
+            if self.safety is not None and f.len > 0:
+                self.safety.on_frame(fid, f.data, f.len, self.k * self.substep_s)
             self.frames_received += 1
             return RX_OK
-        status = self.codec.decode_message_into(&self.meas, msg)
+        status = self.codec.decode_into(&self.meas, fid, f.data, f.len)
         self.frames_received += 1
         if status != RX_OK:
             self.frames_rejected += 1
         return status
 
-    def drain(self, int max_frames=256):
-        for msg in self.bus.drain(max_frames):
-            self._take(msg)
+    cdef int _drain_io(self, const uint32_t* ids, int n_ids, uint64_t* pending) noexcept nogil:
+        """Every frame that has arrived, without waiting; clears the pending bit of each
+        accepted frame among ids[0:n_ids]. Returns the number of data frames taken."""
+        cdef int n, i, j, got = 0
+        while True:
+            n = self.io.recv_batch(self.rxbuf, FRAMEIO_RX_BATCH)
+            for i in range(n):
+                if self._take(&self.rxbuf[i]) == RX_OK and pending[0]:
+                    for j in range(n_ids):
+                        if ids[j] == self.rxbuf[i].can_id:
+                            pending[0] &= ~((<uint64_t>1) << j)
+                            break
+            got += n
+            if n < FRAMEIO_RX_BATCH:
+                return got
 
-    def wait_for(self, frozenset ids, double timeout_s, bint count_missing=True, double gap_s=-1.0):
-        """Receive until every id in `ids` has been accepted, or the timeout.
+    cdef bint _wait_ids(self, const uint32_t* ids, int n_ids, double timeout_s, bint count_missing,
+                        double gap_s) noexcept nogil:
+        """Receive until every id in ids[0:n_ids] has been accepted, or the timeout.
 
         gap_s >= 0: once a frame has arrived, wait at most gap_s for the next one (the
         devices answer a SYNC in one burst; a frame missing from a burst is late or lost,
         and waiting the whole timeout for it would stall a lockstep run)."""
-        cdef set pending = set(ids)
-        cdef double gap
-        t0 = time.perf_counter()
-        deadline = t0 + timeout_s
+        cdef uint64_t pending = ((<uint64_t>1) << n_ids) - 1 if n_ids < 64 else <uint64_t>0xFFFFFFFFFFFFFFFF
+        cdef double t0 = _mono_s()
+        cdef double deadline = t0 + timeout_s
+        cdef double gap, left, now
+        if n_ids == 0:
+            pending = 0
         # the quiet gap adapts to how long this machine takes to answer a SYNC (an
         # emulated guest is 30 times slower than the host): 5 x the mean burst time
         gap = max(gap_s, 5.0 * self.burst_mean_s) if gap_s >= 0.0 else -1.0
+        self._drain_io(ids, n_ids, &pending)
         while pending:
-            now = time.perf_counter()
+            now = _mono_s()
             left = deadline - now
             if left <= 0:
                 if count_missing:
-                    self.missing_frames += len(pending)
+                    self.missing_frames += _popcount(pending)
                 else:
-                    self.late_frames += len(pending)
+                    self.late_frames += _popcount(pending)
                 return False
-            msg = self.bus.recv(min(left, 0.05))
-            if msg is None:
-                continue
-            if self._take(msg) == RX_OK:
-                pending.discard(msg.arbitration_id)
-            if gap >= 0.0:
-                deadline = min(deadline, time.perf_counter() + gap)
-        if ids:
-            self.burst_mean_s += 0.05 * ((time.perf_counter() - t0) - self.burst_mean_s)
+            if self.io.wait_rx(<int64_t>(min(left, 0.05) * 1e9)) == 1:
+                if self._drain_io(ids, n_ids, &pending) > 0 and gap >= 0.0:
+                    deadline = min(deadline, _mono_s() + gap)
+        if n_ids:
+            self.burst_mean_s += 0.05 * ((_mono_s() - t0) - self.burst_mean_s)
         return True
+
+    cdef bint _wait_substep(self, double timeout_s, bint count_missing, double gap_s) noexcept nogil:
+        """Wait for this substep's SYNC answers (the schedule's)."""
+        cdef int s = self.k % self.hyper
+        cdef int a = self.exp_start[s]
+        return self._wait_ids(self.exp_ids + a, self.exp_start[s + 1] - a, timeout_s, count_missing, gap_s)
+
+    cdef void _rt_io(self) noexcept nogil:
+        """Real time: SYNC, this SYNC's process data (up to answer_timeout_s), then
+        whatever else has arrived. No GIL on the raw path."""
+        cdef uint64_t none = 0
+        self._send_sync()
+        # the devices answer a SYNC within a few hundred microseconds: wait for this
+        # SYNC's process data up to answer_timeout_s, then go on with what arrived
+        # (a late frame is used in the next substep; the safety chain sees the gap)
+        self._wait_substep(self.answer_timeout_s, False, -1.0)
+        self._drain_io(NULL, 0, &none)
+
+    def drain(self, int max_frames=256):
+        """Take every frame that has arrived (max_frames: kept for callers; the FrameIO
+        drains in batches of its own)."""
+        cdef uint64_t none = 0
+        self.open_io()
+        self._drain_io(NULL, 0, &none)
+
+    def wait_for(self, ids, double timeout_s, bint count_missing=True, double gap_s=-1.0):
+        """Receive until every id in `ids` has been accepted, or the timeout (see _wait_ids)."""
+        cdef uint32_t buf[MAX_EXPECTED]
+        cdef int n = 0
+        cdef bint ok
+        self.open_io()
+        for fid in sorted(ids):
+            if n == MAX_EXPECTED:
+                raise ValueError(f"at most {MAX_EXPECTED} ids")
+            buf[n] = fid
+            n += 1
+        with nogil:
+            ok = self._wait_ids(buf, n, timeout_s, count_missing, gap_s)
+        return ok
 
     # ------------------------------------------------------------------ boot
     def boot(self, nodes_timeout_s=5.0, node_names=None, status=None, status_every_s=10.0):
@@ -311,6 +529,7 @@ cdef class ControllerNode:
         next_status = t0 + status_every_s
         wanted = set(node_names or [n for n in self.codec.node_names if n != "Controller"])
         seen = set()
+        self.open_io()
         while seen != wanted:
             now = time.perf_counter()
             if now > deadline:
@@ -319,10 +538,9 @@ cdef class ControllerNode:
             if status is not None and now >= next_status:
                 next_status += status_every_s
                 status(sorted(wanted - seen), now - t0)
-            msg = self.bus.recv(0.05)
-            if msg is None:
+            if not self.io.wait(0.05):
                 continue
-            self._take(msg)
+            self.drain()
             health = self.codec.node_health()
             seen = {name for name in wanted if health["nodes"].get(name, {}).get("heartbeats", 0) > 0}
         self.send_nmt(self.nmt_cmd["START"], 0)
@@ -359,11 +577,10 @@ cdef class ControllerNode:
             self._safety_step(status)
         # the profile's loop frames of this substep (setpoints, control words; the
         # first substep sends every frame: the valves are enabled from it on)
-        for i in (range(self.codec.n_tx) if self.k == 0 else self.tx_due[self.k % self.hyper]):
-            self._send_frame(i)
+        self._send_loop_frames()
         # on its substep, or late when an overrun skipped that substep (the valves'
         # consumer time counts from the last one they heard)
-        if self.hb_due[self.k % self.hyper] or (
+        if self.hbd[self.k % self.hyper] or (
                 self.hb_period and self.k - self.k_last_hb >= self.hb_period):
             self.send_heartbeat()
             self.k_last_hb = self.k
@@ -373,11 +590,27 @@ cdef class ControllerNode:
         self.k += 1
         return status
 
+    cdef void _send_loop_frames(self) noexcept nogil:
+        cdef int s = self.k % self.hyper
+        cdef int i
+        if self.k == 0:
+            for i in range(self.codec.n_tx):
+                self._send_frame_io(i)
+        else:
+            for i in range(self.txd_start[s], self.txd_start[s + 1]):
+                self._send_frame_io(self.txd_idx[i])
+
+    cdef void _bus_counters(self, Supervisor sup) noexcept nogil:
+        """The supervisor's bus inputs: the CanBus's counts before open_io plus the FrameIO's."""
+        sup.inp.bus_error_frames = self.err_base + self.io.c.rx_error_frames
+        sup.inp.bus_off = self.busoff_base + self.io.c.bus_off
+        sup.inp.error_passive = self.passive_base + self.io.c.error_passive
+
     cdef void _safety_step(self, int status):
         cdef Supervisor sup = self.safety
         cdef double t = self.k * self.substep_s
         cdef int state
-        sup.set_bus_counters(self.bus.stats)
+        self._bus_counters(sup)
         if sup.s.state == 0 and self.k_active >= 0 \
                 and t - self.k_active * self.substep_s >= self.arm_delay_s:
             sup.arm(t)
@@ -423,6 +656,7 @@ cdef class ControllerNode:
 
     def lockstep_substep(self, double timeout_s=2.0):
         """SYNC, wait for this SYNC's answers, step, send the setpoints."""
+        self.open_io()
         self._send_sync()
         self._lockstep_wait(timeout_s)
         return self._after_io()
@@ -433,7 +667,8 @@ cdef class ControllerNode:
         if not self.expect_losses and self.t_trip < 0:
             # nothing is lost on a bus without injected faults: every answer comes, however
             # slow the machine is (a loaded host must not turn into "missing frames")
-            self.wait_for(self.expected[self.k % self.hyper], timeout_s, True, -1.0)
+            with nogil:
+                self._wait_substep(timeout_s, True, -1.0)
             return
         # a dead or silent bus (a fault) is found once; after that, and in the safe
         # state, do not stall the run on frames that will not come
@@ -444,7 +679,8 @@ cdef class ControllerNode:
             # (a lossy bus: 5 % drops empty a one-frame substep now and then) must not cost
             # the whole timeout: 50 x the mean answer time, at least 20 ms
             first = min(timeout_s, max(0.02, 50.0 * self.burst_mean_s))
-        self.wait_for(self.expected[self.k % self.hyper], first, True, self.burst_gap_s)
+        with nogil:
+            self._wait_substep(first, True, self.burst_gap_s)
         if self.missing_frames > missing0:
             self.quiet_substeps += 1
         else:
@@ -464,18 +700,17 @@ cdef class ControllerNode:
         sent0, recv0, rej0 = self.frames_sent, self.frames_received, self.frames_rejected
         # the substep count since the loop's start (the loop passes the index within the
         # major cycle; after an overrun the skipped periods are skipped here too)
+        if self.io is None:
+            self.open_io()
         self.k = <long>(t_sched_s / self.substep_s + 0.5)
-        self.substeps_run += 1
+        self.substeps_run += 1        # under the GIL: the heartbeat bridge stops sending here
         w0 = time.monotonic_ns()
-        self._send_sync()
         if self.lockstep:
+            self._send_sync()
             self._lockstep_wait(self.lockstep_timeout_s)
         else:
-            # the devices answer a SYNC within a few hundred microseconds: wait for this
-            # SYNC's process data up to answer_timeout_s, then go on with what arrived
-            # (a late frame is used in the next substep; the safety chain sees the gap)
-            self.wait_for(self.expected[self.k % self.hyper], self.answer_timeout_s, False)
-            self.drain()
+            with nogil:
+                self._rt_io()
         w1 = time.monotonic_ns()
         self._after_io()
         w2 = time.monotonic_ns()
@@ -524,4 +759,25 @@ cdef class ControllerNode:
         return {"frames_sent": int(self.frames_sent), "frames_received": int(self.frames_received),
                 "frames_rejected": int(self.frames_rejected), "missing_frames": int(self.missing_frames),
                 "late_frames": int(self.late_frames),
-                "rejected_by_reason": counts}
+                "rejected_by_reason": counts, "io_path": self.io_path,
+                "frame_io": self.io.counters() if self.io is not None else None}
+
+    def adapter_stats(self):
+        """The bus adapter's counters (BusStats keys, hdfra_rt.can.bus): the CanBus's
+        (commissioning, before open_io) plus the FrameIO's (the loop)."""
+        stats = getattr(self.bus, "stats", None)
+        out = stats.as_dict() if stats is not None else {k: 0 for k in _ADAPTER_KEYS}
+        if self.io is None:
+            return out
+        c = self.io.counters()
+        for key in _ADAPTER_KEYS:
+            out[key] = out.get(key, 0) + int(c[key])
+        classes = dict(out.get("error_classes") or {})
+        for name, n in c["error_classes"].items():
+            classes[name] = classes.get(name, 0) + int(n)
+        out["error_classes"] = classes
+        out["path"] = c["path"]
+        for key in ("rx_kernel_drops", "rx_bad_size", "rx_overflow", "tx_overflow", "capture_dropped",
+                    "tx_last_errno", "rx_last_errno"):
+            out[key] = c[key]
+        return out

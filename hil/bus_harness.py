@@ -189,6 +189,9 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
             if proc is not None and not proc.alive():
                 raise DeviceError(proc.exit_description()) from None
             raise
+        # commissioning has handed the bus back: every frame from here on goes through the
+        # node's FrameIO (raw on unixcan/socketcan, python-can on virtual)
+        node.open_io()
         # the valves' heartbeat consumer is armed: keep it fed until the loop's first substep
         bridge = start_heartbeat_bridge(node, rt=mode == "realtime" and bool(rt_priority))
         node.lockstep = mode == "lockstep"
@@ -210,9 +213,10 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
         if proc is not None:
             proc.expect_exit()
         node.safe_stop()                # the plant still listens: the valves see the safe state
+        node.close_io()                 # the capture flushed and closed
         wall = time.perf_counter() - wall0
         bus_stats = node.bus_stats()
-        bus_stats["adapter"] = bus.stats.as_dict()
+        bus_stats["adapter"] = node.adapter_stats()
         bus.shutdown()
         if sim is not None:
             sim.stop()
