@@ -57,9 +57,10 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                    help="also run the same worker over the python-can path in each repeat "
                         "(loop.python_path_p999_ratio = its compute p99.9 / the raw path's), and today's "
                         "Python worker on the same bus (loop.python_worker)")
-    g.add_argument("--loop-worker", choices=("frame-replay", "python-replay"), default="frame-replay",
+    g.add_argument("--loop-worker", choices=("frame-replay", "python-replay", "node"), default="frame-replay",
                    help="frame-replay: the compiled worker on the frame I/O interface (default); "
-                        "python-replay: the Python worker on python-can messages")
+                        "python-replay: the Python worker on python-can messages; node: the deployed "
+                        "ControllerNode on its FrameIO against stand-in devices")
     p.set_defaults(func=run)
 
 
@@ -215,8 +216,8 @@ def run(args: argparse.Namespace) -> int:
             (args.bus.startswith("socketcan") and ":" not in args.bus):
         raise UserError(f"--bus {args.bus}: expected unixcan, socketcan:IFACE or virtual[:CHANNEL]")
     if args.compare_python_path and (args.bus.startswith("virtual") or args.path == "python-can"
-                                     or args.loop_worker != "frame-replay"):
-        raise UserError("--compare-python-path needs the raw path of the frame-replay worker: "
+                                     or args.loop_worker == "python-replay"):
+        raise UserError("--compare-python-path needs the raw path of the frame-replay or node worker: "
                         "--bus unixcan or socketcan:IFACE")
     names = args.section or list(SECTIONS)
     results: dict[str, Any] = {}

@@ -20,6 +20,9 @@ python-can compute p99.9 / raw compute p99.9 (medians over the repeats), with th
 and cycle-busy ratios beside it; and, for the figure of the path as it is today,
 ``python_worker``: ControllerReplayWorker (python-can messages and Python glue under the
 GIL, ``worker="python-replay"`` on its own) on the same bus, with its ratios.
+``worker="node"``: the deployed ControllerNode itself on its FrameIO (hdfra_rt/rt/bench_node.py:
+the packaged CC, the profile's whole SYNC schedule answered by stand-in devices), so the
+figures are those of the path `hdfra-rt run` takes; ``loop.node`` says what it saw.
 ``worker_factory(schedule, bus, plant_bus)`` plugs any worker on a virtual bus.
 """
 from __future__ import annotations
@@ -39,6 +42,8 @@ from .runtime import Runtime
 from .schedule import Schedule
 
 BENCH_CHANNEL = "hdfra-bench-loop"
+#: frame-replay: the compiled replay worker; python-replay: the Python one; node: the deployed ControllerNode
+LOOP_WORKERS = ("frame-replay", "python-replay", "node")
 #: issue 15's targets, judged on the median of the repeats
 TARGET_COMPUTE_P999_US = 100.0
 TARGET_OVERRUNS_PER_10K = 1.0
@@ -203,6 +208,15 @@ def controller_worker_factory(cycles: int) -> Callable[[Schedule, Any, Any], Any
     return make
 
 
+def _node_rx_ids() -> tuple[int, ...]:
+    """What the deployed node receives (its codec's ids): kernel filters on socketcan."""
+    from ..can.codec import ControllerCodec
+    from ..config.controller import load_controller_config
+
+    cfg = load_controller_config()
+    return tuple(ControllerCodec(cfg.bus.profile(), bus=cfg.bus).rx_ids)
+
+
 def _bench_ids() -> tuple[tuple[int, ...], tuple[int, ...]]:
     """(ids the controller's endpoint receives, ids the stand-in plant receives): the
     configured bus profile's pressure frames, and its SYNC and Command frames."""
@@ -221,7 +235,7 @@ def _bench_ids() -> tuple[tuple[int, ...], tuple[int, ...]]:
 class _BenchBus:
     """The two endpoints of one bench run (controller, stand-in plant) and their FrameIOs."""
 
-    def __init__(self, bus: str, path: str):
+    def __init__(self, bus: str, path: str, ctrl_ids: tuple[int, ...] | None = None):
         import can
 
         kind = bus.split(":", 1)[0]
@@ -233,7 +247,8 @@ class _BenchBus:
         self.kind = kind
         self.path = path
         self.dir = None
-        ctrl_ids, plant_ids = _bench_ids()
+        bench_ctrl_ids, plant_ids = _bench_ids()
+        ctrl_ids = bench_ctrl_ids if ctrl_ids is None else ctrl_ids
         if kind == "unixcan":
             from ..can.interfaces.unixcan import make_bus_dir, open_pair
 
@@ -392,23 +407,24 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
 
     if repeat < 1:
         raise ValueError("repeat must be >= 1")
-    if worker not in ("frame-replay", "python-replay"):
-        raise ValueError(f"worker {worker!r}: expected frame-replay or python-replay")
+    if worker not in LOOP_WORKERS:
+        raise ValueError(f"worker {worker!r}: expected one of {', '.join(LOOP_WORKERS)}")
     say = log or (lambda text: None)
     schedule = Schedule(major_period_ns=period_us * 1000 * substeps, substeps=substeps,
                         spin_ns=int(round(spin_us * 1000)))
     settings = RtSettings(priority=priority, cpu=cpu, mlock=mlock, require_rt=require_rt)
     if path is None:
         path = "python-can" if bus.split(":", 1)[0] == "virtual" or worker == "python-replay" else "raw"
-    if compare_python_path and (path == "python-can" or worker != "frame-replay"):
-        raise ValueError("--compare-python-path compares against the raw path of the frame-replay worker: "
-                         "it needs a socket bus (unixcan or socketcan:IFACE)")
+    if compare_python_path and (path == "python-can" or worker == "python-replay"):
+        raise ValueError("--compare-python-path compares against the raw path of the frame-replay or node "
+                         "worker: it needs a socket bus (unixcan or socketcan:IFACE)")
     # (key, path, worker): the run itself; with the comparison the same worker over
     # python-can, and today's Python worker on the same bus for the figure of the path as it is
     variants = [("main", path, worker)]
     if compare_python_path:
-        variants += [("python_path", "python-can", "frame-replay"), ("python_worker", "python-can", "python-replay")]
+        variants += [("python_path", "python-can", worker), ("python_worker", "python-can", "python-replay")]
     runs: dict[str, list[dict]] = {key: [] for key, _p, _w in variants}
+    node_seen: list[dict] = []
     for i in range(repeat):
         ct = None
         for key, p, w in variants:
@@ -426,9 +442,18 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
                 runs[key].append(_figures(result, a, period_us, spin_us, busy_us, priority, cpu, "custom",
                                           "virtual", "python-can", log_path))
             else:
-                bb = _BenchBus(bus, p)
+                bb = _BenchBus(bus, p, _node_rx_ids() if w == "node" else None)
                 try:
-                    if w == "frame-replay":
+                    if w == "node":
+                        from ..can.frameio import open_frame_io
+                        from .bench_node import DeployedNodeWorker
+
+                        plant_io = open_frame_io(bb.plant, rx_ids=bb.plant_ids)
+                        nw = DeployedNodeWorker(bb.ctrl, plant_io, cycles, path=p, spec=bus)
+                        ctrl_io = nw.frame_io
+                        make = lambda s: nw  # noqa: E731
+                        name = "controller (the deployed ControllerNode, frame I/O)"
+                    elif w == "frame-replay":
                         from .bench_worker import FrameReplayWorker
 
                         ctrl_io, plant_io = bb.frame_ios()
@@ -442,6 +467,8 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
                                              {"cycles": cycles, "bus": bus, "path": p, "worker": w})
                     runs[key].append(_figures(result, a, period_us, spin_us, busy_us, priority, cpu, name, bus, p,
                                               log_path, ctrl_io))
+                    if w == "node":
+                        runs[key][-1]["node"] = nw.figures()
                 finally:
                     bb.close()
             if cyclictest and ct is None:

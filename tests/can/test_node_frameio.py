@@ -1,0 +1,159 @@
+"""The deployed controller node moves every frame through a FrameIO: on a socket (here
+the unixcan transport, on a rig SocketCAN) it takes the raw path, a device's frame
+arrives decoded into its measurement, and error frames and a full transmit queue are
+counted by the node's bus statistics while the loop runs on."""
+from __future__ import annotations
+
+import time
+
+import can
+import pytest
+
+pytest.importorskip("hdfra_rt.can.frameio", reason="compiled frame I/O not built")
+
+from hdfra_rt.can.bus import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CanBus  # noqa: E402
+from hdfra_rt.can.codec import Codec, ControllerCodec  # noqa: E402
+from hdfra_rt.can.interfaces.unixcan import open_pair  # noqa: E402
+from hdfra_rt.config.controller import load_controller_config  # noqa: E402
+from hdfra_rt.core.controllers import make_controller  # noqa: E402
+from hdfra_rt.node import ControllerNode  # noqa: E402
+
+CFG = load_controller_config()
+PROFILE = CFG.bus.profile()
+
+
+@pytest.fixture
+def pair():
+    """(the controller's CanBus on a unixcan endpoint, the device endpoint)."""
+    a, b = open_pair(names=("controller", "device"))
+    codec = ControllerCodec(PROFILE, bus=CFG.bus)
+    bus = CanBus(a, "unixcan:test", "unixcan", "test", rx_ids=codec.rx_ids)
+    yield bus, b, codec
+    bus.shutdown()
+    b.shutdown()
+
+
+def make_node(bus, codec):
+    return ControllerNode(bus, make_controller("cc", CFG), PROFILE.schedule(CFG.major_period_s, CFG.substeps),
+                          codec)
+
+
+def pressure_frame(pa_pa: float) -> can.Message:
+    ref = PROFILE.require("pressure.a", joint=1)
+    msg = PROFILE.db.get_message_by_name(ref.message)
+    values = {s.name: 0 for s in msg.signals}
+    values[ref.signal] = pa_pa
+    data = Codec(PROFILE, node=msg.senders[0]).encode(ref.message, values)
+    return can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False)
+
+
+def frames_heard(dev, quiet_s=0.05) -> list[int]:
+    ids = []
+    while (m := dev.recv(quiet_s)) is not None:
+        ids.append(m.arbitration_id)
+    return ids
+
+
+def test_the_node_takes_the_raw_path_on_a_socket_and_decodes_what_arrives(pair):
+    bus, dev, codec = pair
+    node = make_node(bus, codec)
+    assert node.io_path is None                   # before commissioning hands the bus back
+    node.send_heartbeat()                         # ... frames still go through the CanBus
+    assert bus.stats.tx_frames == 1 and frames_heard(dev) == [codec.heartbeat_id]
+    node.open_io()
+    assert node.io_path == "raw" and node.open_io() is node.frame_io   # idempotent
+    dev.send(pressure_frame(1.5e6))
+    time.sleep(0.01)
+    node.io_and_step(0, 0, 0.0)                   # the real-time substep (no GIL on this path)
+    assert node.frames_received == 1 and node.frames_rejected == 0
+    assert node._meas_dict()["p_a_pa"][0] == pytest.approx(1.5e6)
+    stats = node.bus_stats()
+    assert stats["io_path"] == "raw" and stats["frame_io"]["rx_frames"] == 1
+    assert stats["rejected_by_reason"]["ok"] == 1
+    # the substep's SYNC then, on the first substep, every Command frame, through the raw socket
+    heard = frames_heard(dev)
+    assert heard == [codec.sync_id] + [codec.tx_frame(i)[1] for i in range(codec.n_tx)]
+    assert node.frames_sent == 1 + len(heard) and stats["frame_io"]["tx_frames"] == len(heard)
+    # the adapter's counters add the CanBus's (before open_io) and the FrameIO's
+    assert node.adapter_stats()["tx_frames"] == len(heard) + 1
+
+
+def test_error_frames_through_the_node_are_counted_and_the_loop_goes_on(pair):
+    bus, dev, codec = pair
+    node = make_node(bus, codec)
+    node.open_io()
+    dev.send(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, data=bytes(8)))
+    dev.send(can.Message(arbitration_id=CAN_ERR_CRTL, is_error_frame=True, data=bytes([0, 0x20, 0, 0, 0, 0, 0, 0])))
+    dev.send(pressure_frame(2e6))
+    time.sleep(0.01)
+    for k in range(3):
+        node.io_and_step(k, 0, k * CFG.substep_s)
+    adapter = node.adapter_stats()
+    assert adapter["rx_error_frames"] == 2 and adapter["bus_off"] == 1 and adapter["error_passive"] == 1
+    assert adapter["error_classes"] == {"bus_off": 1, "controller": 1}
+    assert node.frames_received == 1 and node.substeps_run == 3   # the data frame decoded, every substep ran
+
+
+def test_a_full_transmit_queue_is_counted_and_does_not_stop_the_loop(pair):
+    """The device stops reading: its queue fills, the node's sends fail with EAGAIN
+    (ENOBUFS on SocketCAN), counted as tx_buffer_full; every cycle runs anyway."""
+    from hdfra_rt.rt import loop
+    from hdfra_rt.rt.runtime import Runtime
+    from hdfra_rt.rt.schedule import Schedule
+
+    bus, _dev, codec = pair
+    node = make_node(bus, codec)
+    node.open_io()
+    node.answer_timeout_s = 0.0                   # nothing answers: do not wait for it
+    cycles = 300
+    res = Runtime(Schedule(), lambda s: loop.PyWorkerAdapter(node), clock=loop.SimClock(),
+                  max_cycles=cycles).run()
+    c = node.bus_stats()["frame_io"]
+    assert res.stop_reason == "done" and res.records == cycles and node.substeps_run == cycles
+    assert c["tx_buffer_full"] > 0 and c["tx_last_errno"] == "EAGAIN"
+    assert c["tx_frames"] == node.frames_sent and c["tx_errors"] == 0
+    assert node.adapter_stats()["tx_buffer_full"] == c["tx_buffer_full"]
+
+
+def test_the_virtual_bus_keeps_the_python_can_path():
+    from hdfra_rt.can.bus import open_bus
+
+    codec = ControllerCodec(PROFILE, bus=CFG.bus)
+    bus = open_bus("virtual:node-frameio-test", rx_ids=codec.rx_ids)
+    dev = can.Bus(interface="virtual", channel="node-frameio-test")
+    try:
+        node = make_node(bus, codec)
+        node.open_io()
+        assert node.io_path == "python-can"
+        dev.send(pressure_frame(1e6))
+        node.wait_for(frozenset([pressure_frame(0).arbitration_id]), 1.0)
+        assert node.frames_received == 1 and node._meas_dict()["p_a_pa"][0] == pytest.approx(1e6)
+    finally:
+        bus.shutdown()
+        dev.shutdown()
+
+
+def test_a_capture_continues_from_the_frame_io_ring(tmp_path):
+    """--capture: commissioning's frames are written by the CanBus, the loop's from the
+    FrameIO's ring, into the same file; close_io flushes it."""
+    from hdfra_rt.can.bus import open_bus
+
+    codec = ControllerCodec(PROFILE, bus=CFG.bus)
+    path = tmp_path / "cap.log"
+    bus = open_bus("virtual:node-capture-test", rx_ids=codec.rx_ids, capture=str(path))
+    dev = can.Bus(interface="virtual", channel="node-capture-test")
+    try:
+        node = make_node(bus, codec)
+        node.send_heartbeat()                     # before open_io: the CanBus writes it
+        node.open_io()
+        dev.send(pressure_frame(1e6))
+        node.wait_for(frozenset([pressure_frame(0).arbitration_id]), 1.0)
+        node.send_heartbeat()                     # after: the ring
+        node.close_io()
+    finally:
+        bus.shutdown()
+        dev.shutdown()
+    lines = path.read_text().splitlines()
+    hb, pa = f"{codec.heartbeat_id:03X}#", f"{pressure_frame(0).arbitration_id:03X}#"
+    assert [(hb in ln, pa in ln, ln.endswith(" R")) for ln in lines] == [
+        (True, False, False), (False, True, True), (True, False, False)], lines
