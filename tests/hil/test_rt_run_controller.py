@@ -35,7 +35,8 @@ def test_hdfra_rt_run_drives_the_simulated_arm(tmp_path, capsys):
     assert rc == 0, capsys.readouterr().err
     header, rec = read_timing_log(str(log))
     # every executed substep is logged (overruns skip periods; no timing claim here)
-    assert len(rec) > 100 and abs(int(rec["cycle"][-1]) + 1 - len(rec) - int(rec["skipped"].sum())) <= 1
+    # (a record's `skipped` counts the periods missed after it: the last one's lie past the run)
+    assert len(rec) > 100 and int(rec["cycle"][-1]) + 1 - len(rec) - int(rec["skipped"][:-1].sum()) == int(rec["cycle"][0])
     truth = sim.ground_truth()
     assert abs(len(truth["t"]) - len(rec)) <= 2       # the plant answered every SYNC sent
     assert abs(truth["current_a"]).max() > 0.0        # and the valves were driven (0 after the safe stop)
