@@ -5,10 +5,12 @@ socket bus (unixcan, socketcan) on its FrameIO, against stand-in devices.
 Per substep the node does what it does deployed (SYNC out, the wait for this SYNC's
 answers, recv_batch + decode_into, the CC step, the setpoint frames out), so the bench's
 drain and compute figures are the deployed path's. The stand-in devices are scaffolding on
-the other endpoint of the same bus: after the node's substep (after its t_done, outside
-its figures) they read what the node sent and queue the answers to the next SYNC (every
-frame the profile's schedule has its devices send on it, signals at 0: a static arm),
-so the node's wait finds them already there. No safety supervisor is attached (the
+the other endpoint of the same bus: just before the node's substep they queue the
+answers to the SYNC it is about to send (the substep the loop gives it, skipped periods
+included: every frame the profile's schedule has its devices send on that SYNC, signals
+at 0: a static arm; encoded once, or per frame where the profile's E2E counters need it),
+so the node's wait finds them there; after the substep they read what the node sent.
+Those few sends fall in the wake-to-drained interval ("bus drained"). No safety supervisor is attached (the
 stand-ins send no heartbeats; it would trip and send the safe frames from Python).
 """
 from __future__ import annotations
@@ -40,7 +42,9 @@ class DeployedNodeWorker:
         self.plant = plant_io
         self.hyper = schedule.hyperperiod_substeps()
         db = prof.db
-        self.answers = []                 # per substep of the hyperperiod: (frame id, encoder, zero values)
+        self.substep_s = cfg.substep_s
+        live = bool(prof.e2e)             # counters / CRCs: encode each frame when sent
+        self.answers = []                 # per substep of the hyperperiod: (frame id, data or encoder args)
         codecs: dict[str, Any] = {}
         for k in range(self.hyper):
             row = []
@@ -48,25 +52,24 @@ class DeployedNodeWorker:
                 msg = db.get_message_by_name(name)
                 sender = msg.senders[0]
                 dev = codecs.setdefault(sender, Codec(prof, node=sender))
-                row.append((msg.frame_id, dev, name, {s.name: 0 for s in msg.signals}))
+                values = {s.name: 0 for s in msg.signals}
+                row.append((msg.frame_id, (dev, name, values) if live else bytes(dev.encode(name, values))))
             self.answers.append(row)
-        self._answer(0)
 
     @property
     def frame_io(self):
         return self.node.frame_io
 
     def _answer(self, k: int) -> None:
-        for fid, dev, name, values in self.answers[k % self.hyper]:
-            self.plant.send_frame(fid, dev.encode(name, values))
+        for fid, data in self.answers[k % self.hyper]:
+            self.plant.send_frame(fid, data if isinstance(data, bytes) else data[0].encode(data[1], data[2]))
 
     def io_and_step(self, substep_index, major_index, t_sched_s):
+        # the stand-in devices answer the SYNC of this substep (the node's own k)
+        self._answer(int(t_sched_s / self.substep_s + 0.5))
         res = self.node.io_and_step(substep_index, major_index, t_sched_s)
-        # the stand-in devices: read what the node sent (a socket's queue is bounded),
-        # answer the next SYNC
-        while self.plant.recv_frames(64):
+        while self.plant.recv_frames(64):     # read what the node sent (a socket's queue is bounded)
             pass
-        self._answer(self.node.k)
         return res
 
     def safe_stop(self) -> None:
