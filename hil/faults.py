@@ -406,7 +406,6 @@ class FaultInjector:
         self.controller_killed = False
         self.t = 0.0
         self.n = -1
-        self._synced = False                     # the loop's first SYNC seen
         self._extra: list = []                   # device-hook frames for the next on_sync
 
     # ------------------------------------------------------------------ device level
@@ -532,7 +531,6 @@ class FaultInjector:
         """The frames of SYNC ``n`` (node time ``t``) after the frame-level faults;
         device-hook frames (EMCY of an injected E-stop, the EStop frames) first."""
         self.n, self.t = n, t
-        self._synced = True
         out = self._extra + list(frames)
         self._extra = []
         for st in self.states:
@@ -541,17 +539,18 @@ class FaultInjector:
 
     def filter_async(self, t: float, frames: list) -> list:
         """Frames sent outside a SYNC (responses to NMT, EMCY on reception): the faults
-        that do not need the SYNC clock (drop, silence, corruption). Before the first SYNC
-        (boot-up, SDO commissioning) nothing is touched: a fault is a condition of the
-        running loop; commissioning's own errors have their tests (tests/commissioning)."""
-        if not self._synced:
-            return list(frames)
+        that do not need the SYNC clock (drop, silence, corruption). SDO answers (0x580 +
+        node: commissioning, before the loop) pass untouched: a frame fault is a condition
+        of the process data; commissioning's own errors have their tests (tests/commissioning)."""
+        sdo = [f for f in frames if 0x580 < f[0] <= 0x5FF]
+        if sdo:
+            frames = [f for f in frames if not 0x580 < f[0] <= 0x5FF]
         out = list(frames)
         for st in self.states:
             if st.f.kind in ("drop", "duplicate", "crc", "stuck-counter", "timeout", "node-silence",
                              "kill-plant"):
                 out = self._apply(st, self.n, t, out)
-        return out
+        return sdo + out if sdo else out
 
     def _targets(self, f: Fault, fid: int) -> bool:
         return not f.frame_ids or fid in f.frame_ids
