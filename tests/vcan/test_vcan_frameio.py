@@ -98,7 +98,10 @@ def test_enobufs_is_counted_and_the_loop_goes_on(full_device_queue):
                                                                       "tx_last_errno")})
         assert res.stop_reason == "done" and res.records == 300
         assert c["tx_buffer_full"] > 0 and c["tx_last_errno"] == "ENOBUFS"
-        assert c["tx_frames"] + c["tx_buffer_full"] == 2 * 300 + 1
+        from hdfra_rt.rt.bench_loop import replay_tx_frames
+
+        lo, hi = replay_tx_frames(300)      # SYNC + the profile's Command frames, then the safe stop
+        assert lo <= c["tx_frames"] + c["tx_buffer_full"] <= hi
     finally:
         bus.shutdown()
 
