@@ -208,35 +208,10 @@ def controller_worker_factory(cycles: int) -> Callable[[Schedule, Any, Any], Any
     return make
 
 
-def replay_tx_frames(cycles: int) -> tuple[int, int]:
-    """The fewest and the most frames the replay worker sends in ``cycles`` substeps and
-    its safe stop: a SYNC and the Command frames of the configured profile's loop schedule
-    per substep, then one per Command frame. A range, not a number: after an overrun the
-    loop skips periods, and the skipped substeps' frames (more or fewer than the average)
-    are not sent."""
-    from ..can.codec import ControllerCodec
-    from ..config.controller import load_controller_config
-    from .bench_worker import bench_frames
-
-    cfg = load_controller_config()
-    codec = ControllerCodec(cfg.bus.profile(), bus=cfg.bus)
-    _echo, due = bench_frames(cfg.bus.profile(), codec, cfg.major_period_s, cfg.substeps)
-    per = [1 + len(d) for d in due]
-    return cycles * min(per) + codec.n_tx, cycles * max(per) + codec.n_tx
-
-
-def _node_rx_ids() -> tuple[int, ...]:
-    """What the deployed node receives (its codec's ids): kernel filters on socketcan."""
-    from ..can.codec import ControllerCodec
-    from ..config.controller import load_controller_config
-
-    cfg = load_controller_config()
-    return tuple(ControllerCodec(cfg.bus.profile(), bus=cfg.bus).rx_ids)
-
-
-def _bench_ids() -> tuple[tuple[int, ...], tuple[int, ...]]:
-    """(ids the controller's endpoint receives, ids the stand-in plant receives): the
-    configured bus profile's pressure frames, and its SYNC and Command frames."""
+def _bench_frames():
+    """(codec, echo frames, due Command frames) of the configured bus profile: the
+    ControllerCodec, and bench_worker.bench_frames' (id, dlc) echo list and per-substep
+    Command-frame indices."""
     from ..can.codec import ControllerCodec
     from ..config.controller import load_controller_config
     from .bench_worker import bench_frames
@@ -244,7 +219,30 @@ def _bench_ids() -> tuple[tuple[int, ...], tuple[int, ...]]:
     cfg = load_controller_config()
     prof = cfg.bus.profile()
     codec = ControllerCodec(prof, bus=cfg.bus)
-    echo, _due = bench_frames(prof, codec, cfg.major_period_s, cfg.substeps)
+    echo, due = bench_frames(prof, codec, cfg.major_period_s, cfg.substeps)
+    return codec, echo, due
+
+
+def replay_tx_frames(cycles: int) -> tuple[int, int]:
+    """The fewest and the most frames the replay worker sends in ``cycles`` substeps and
+    its safe stop: a SYNC and the Command frames of the configured profile's loop schedule
+    per substep, then one per Command frame. A range, not a number: after an overrun the
+    loop skips periods, and the skipped substeps' frames (more or fewer than the average)
+    are not sent."""
+    codec, _echo, due = _bench_frames()
+    per = [1 + len(d) for d in due]
+    return cycles * min(per) + codec.n_tx, cycles * max(per) + codec.n_tx
+
+
+def _node_rx_ids() -> tuple[int, ...]:
+    """What the deployed node receives (its codec's ids): kernel filters on socketcan."""
+    return tuple(_bench_frames()[0].rx_ids)
+
+
+def _bench_ids() -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(ids the controller's endpoint receives, ids the stand-in plant receives): the
+    configured bus profile's pressure frames, and its SYNC and Command frames."""
+    codec, echo, _due = _bench_frames()
     tx_ids = tuple(codec.tx_frame(i)[1] for i in range(codec.n_tx))
     return tuple(fid for fid, _dlc in echo), (codec.sync_id, *tx_ids)
 
