@@ -88,6 +88,7 @@ cdef class ControllerNode:
     cdef object hb_due            # per substep of the hyperperiod: controller heartbeat due
     cdef long hb_period           # substeps between heartbeats (0: none in the schedule)
     cdef long k_last_hb           # substep of the last heartbeat
+    cdef long k_last_tx           # substep whose loop frames were sent last (-1: none yet)
     cdef object own_ids           # frame ids this node sends (echoes are ignored)
     cdef int sync_overflow        # SYNC counter 1..overflow (0: SYNC without counter)
     cdef uint32_t id_sync
@@ -216,6 +217,7 @@ cdef class ControllerNode:
         memset(&self.meas, 0, sizeof(Measurement))
         memset(&self.cmd, 0, sizeof(Command))
         self.k = 0
+        self.k_last_tx = -1
         self.substeps_run = 0
         self.k_active = -1
         self.have_all = 0
@@ -591,14 +593,31 @@ cdef class ControllerNode:
         return status
 
     cdef void _send_loop_frames(self) noexcept nogil:
-        cdef int s = self.k % self.hyper
-        cdef int i
-        if self.k == 0:
+        """The Command frames due in this substep and in every substep an overrun skipped
+        since the last one sent (each frame once): a frame due on every other substep
+        would otherwise never go out while overruns keep the loop on the other parity,
+        and the valves' setpoint watchdog would trip."""
+        cdef int i, s
+        cdef long kk, first
+        cdef uint8_t mark[CODEC_MAX_TX]
+        if self.k == 0 or self.k_last_tx < 0:
             for i in range(self.codec.n_tx):
                 self._send_frame_io(i)
         else:
-            for i in range(self.txd_start[s], self.txd_start[s + 1]):
-                self._send_frame_io(self.txd_idx[i])
+            first = self.k_last_tx + 1
+            if self.k - first >= self.hyper:
+                first = self.k - self.hyper + 1
+            elif first > self.k:          # the substep count went back (a new run): this one's
+                first = self.k
+            memset(mark, 0, sizeof(mark))
+            for kk in range(first, self.k + 1):
+                s = <int>(kk % self.hyper)
+                for i in range(self.txd_start[s], self.txd_start[s + 1]):
+                    mark[self.txd_idx[i]] = 1
+            for i in range(self.codec.n_tx):
+                if mark[i]:
+                    self._send_frame_io(i)
+        self.k_last_tx = self.k
 
     cdef void _bus_counters(self, Supervisor sup) noexcept nogil:
         """The supervisor's bus inputs: the CanBus's counts before open_io plus the FrameIO's."""

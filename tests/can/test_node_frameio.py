@@ -157,3 +157,31 @@ def test_a_capture_continues_from_the_frame_io_ring(tmp_path):
     hb, pa = f"{codec.heartbeat_id:03X}#", f"{pressure_frame(0).arbitration_id:03X}#"
     assert [(hb in ln, pa in ln, ln.endswith(" R")) for ln in lines] == [
         (True, False, False), (False, True, True), (True, False, False)], lines
+
+
+def test_frames_due_in_a_substep_an_overrun_skipped_go_out_at_the_next_one(pair):
+    """The cia valves' setpoints are due on every other substep. Overruns that keep the
+    loop on the other parity must not silence them (the valves' 20 ms setpoint watchdog
+    trips): what was due in the skipped substeps is sent once, at the next one run."""
+    bus, dev, codec = pair
+    node = make_node(bus, codec)
+    node.open_io()
+    node.answer_timeout_s = 0.0
+    sched = PROFILE.schedule(CFG.major_period_s, CFG.substeps)
+    cmd_ids = {codec.tx_frame(i)[1] for i in range(codec.n_tx)}
+    due_odd = [k for k in range(1, 20) if {n for n in sched.due(k, trigger="loop")} & {
+        PROFILE.db.get_message_by_frame_id(f).name for f in cmd_ids}]
+    assert due_odd and all(k % 2 == 1 for k in due_odd)       # the premise: odd substeps only
+    node.io_and_step(0, 0, 0.0)
+    frames_heard(dev)
+    for k in range(2, 20, 2):                                 # only even substeps run
+        node.io_and_step(k % CFG.substeps, k // CFG.substeps, k * CFG.substep_s)
+        heard = frames_heard(dev, 0.02)
+        commands = [f for f in heard if f in cmd_ids]
+        # each valve's frame once: the one due in the skipped odd substep k-1
+        assert sorted(commands) == sorted(cmd_ids), (k, [hex(f) for f in heard])
+    # a substep run in its own period sends only what is due in it
+    node.io_and_step(1, 2, 21 * CFG.substep_s)
+    assert sorted(f for f in frames_heard(dev, 0.02) if f in cmd_ids) == sorted(cmd_ids)
+    node.io_and_step(2, 2, 22 * CFG.substep_s)
+    assert [f for f in frames_heard(dev, 0.02) if f in cmd_ids] == []
