@@ -77,7 +77,7 @@ def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_s
     if boot_timeout_s is None:
         boot_timeout_s = _env_seconds("HDFRA_BOOT_TIMEOUT_S", cfg.bus["boot_timeout_s"], 0.0, 86400.0)
     # every device checked and configured over SDO, then NMT START (nothing is started if
-    # any device fails: a one-line CommissioningError, exit 2; nodes that never came: exit 3)
+    # any device fails, or a node never came: a one-line CommissioningError, exit 2)
     # (the boot wait's status line every boot_status_every_s)
     commission(bus, cfg, profile, schedule=bus_schedule, progress=boot_status,
                boot_timeout_s=math.inf if boot_timeout_s == 0 else boot_timeout_s,

@@ -32,8 +32,9 @@ class DeviceError(UserError):
 
 
 class NotReadyError(DeviceError):
-    """A device or peer did not answer within its timeout (nodes that did not boot, a
-    controller that never sent SYNC). Exit code 3, not 2: the input may be right and a
-    later attempt may succeed, so the systemd unit restarts on it (docs/deploy.md)."""
+    """A peer that did not start within its timeout: the plant simulator's controller
+    that never sent SYNC (``hdfra-hil plant --start-timeout``). Exit code 3, not 2: the
+    plant's input is right and a later attempt, once the controller runs, succeeds.
+    Devices that never booted are a DeviceError/CommissioningError (exit 2, issue 14)."""
 
     exit_code = 3

@@ -41,7 +41,7 @@ from hdfra_rt.core.controllers cimport Controller
 from hdfra_rt.safety.supervisor cimport Supervisor, SAFETY_TRIPPED
 from hdfra_rt.can.frameio cimport FrameIO, CanFrame, FRAMEIO_RX_BATCH
 
-from .errors import NotReadyError
+from .errors import DeviceError
 
 REJECT_REASONS = ("unknown_id", "wrong_dlc", "bad_crc", "repeated_counter", "counter_jump", "out_of_range")
 
@@ -535,7 +535,7 @@ cdef class ControllerNode:
         while seen != wanted:
             now = time.perf_counter()
             if now > deadline:
-                raise NotReadyError(f"no boot-up heartbeat within {nodes_timeout_s:g} s (--boot-timeout) from: "
+                raise DeviceError(f"no boot-up heartbeat within {nodes_timeout_s:g} s (--boot-timeout) from: "
                                     + ", ".join(sorted(wanted - seen)))
             if status is not None and now >= next_status:
                 next_status += status_every_s

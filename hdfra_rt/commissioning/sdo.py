@@ -66,8 +66,9 @@ class CommissioningError(UserError):
     def __init__(self, message: str, *, kind: str, node: str | None = None, node_id: int | None = None,
                  index: int | None = None, sub: int | None = None, abort_code: int | None = None):
         super().__init__(message)
-        # nodes that never came may come on a later start (systemd restarts on 3, not on 2)
-        self.exit_code = 3 if kind == "boot_timeout" else 2
+        # exit 2 for every kind, a node that never appeared included: within the wait the
+        # user chose it is a fact to fix (power, node id, bit rate), not a state to retry;
+        # the systemd unit waits for late nodes instead (--boot-timeout 0, docs/deploy.md)
         self.kind = kind
         self.node = node
         self.node_id = node_id

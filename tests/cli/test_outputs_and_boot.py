@@ -12,7 +12,7 @@ import uuid
 import pytest
 
 from hdfra_rt.cli_outputs import check_outputs, expand_time_pattern
-from hdfra_rt.errors import NotReadyError, UserError
+from hdfra_rt.errors import UserError
 
 from .conftest import run_cli
 
@@ -115,8 +115,8 @@ def test_a_boot_timeout_names_the_silent_nodes_with_status_lines_meanwhile():
     with pytest.raises(CommissioningError, match="never appeared within 0.35 s") as exc:
         _worker(f"virtual:boot-{uuid.uuid4().hex[:6]}", boot_timeout_s=0.35, boot_status_every_s=0.1,
                 boot_status=lines.append)
-    # not ready (exit 3: the unit restarts), naming every silent node; status lines meanwhile
-    assert exc.value.exit_code == 3 and "ValveJ1 (0x10)" in str(exc.value) and "StrainL3 (0x40)" in str(exc.value)
+    # exit 2 (the unit waits instead: --boot-timeout 0), naming every silent node; status lines meanwhile
+    assert exc.value.exit_code == 2 and "ValveJ1 (0x10)" in str(exc.value) and "StrainL3 (0x40)" in str(exc.value)
     assert lines and all("waiting for 10 of 10 nodes" in ln and "EncoderJ2" in ln for ln in lines), lines
 
 

@@ -1,6 +1,6 @@
 """Bad input at commissioning (`hdfra-rt commission`): each one line `error: ...` naming the
-node, its id and what is wrong, exit code 2 (3 for a node that never appeared: the arm is not
-ready, which a retry after power-up can fix), and nothing started (no NMT START on the bus,
+node, its id and what is wrong, exit code 2 (a node that never appeared within the wait
+included: the deployed unit waits for late nodes instead, docs/deploy.md), and nothing started (no NMT START on the bus,
 every device still PRE-OPERATIONAL)."""
 from __future__ import annotations
 
@@ -48,14 +48,9 @@ CASES = [
 ]
 
 
-#: cases whose node never appeared: not ready (exit 3), not a wrong configuration (exit 2)
-NOT_READY = {"missing-node", "late-node-after-the-wait"}
-
-
-@pytest.mark.parametrize("options,bus,expected,rc_expected",
-                         [(*c[1:], 3 if c[0] in NOT_READY else 2) for c in CASES], ids=[c[0] for c in CASES])
+@pytest.mark.parametrize("options,bus,expected", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
 def test_bad_input_is_one_line_exit_2_nothing_started(arm, bus_spec, config_file, settings_of, capsys, tmp_path,
-                                                      options, bus, expected, rc_expected):
+                                                      options, bus, expected):
     bus = dict(bus)
     identity, argv = bus.pop("identity", None), bus.pop("argv", [])
     cfg = config_file(bus=bus, identity=identity)
@@ -64,7 +59,7 @@ def test_bad_input_is_one_line_exit_2_nothing_started(arm, bus_spec, config_file
     rc = main(["commission", "--bus", bus_spec, "--config", str(cfg), "--json", str(out_json), *argv])
     err = capsys.readouterr().err
     error_lines = [l for l in err.splitlines() if l.startswith("error:")]
-    assert rc == rc_expected
+    assert rc == 2
     assert error_lines == [expected], err
     assert "Traceback" not in err
     assert devices.nmt_starts() == []

@@ -17,8 +17,8 @@ can = pytest.importorskip("can")
 
 def test_run_with_no_devices_on_the_bus_is_a_clear_error(tmp_path, capsys):
     """The controller worker boots the devices first: with nobody on the bus, one line
-    naming the silent nodes and exit code 3 (not ready: a later start may succeed), no
-    traceback."""
+    naming the silent nodes and exit code 2 (the deployed unit waits for late nodes with
+    --boot-timeout 0; a finite wait that runs out is a fault to fix), no traceback."""
     import os
 
     from hdfra_rt.config.controller import DEFAULT_CONTROLLER_FILE
@@ -30,7 +30,7 @@ def test_run_with_no_devices_on_the_bus_is_a_clear_error(tmp_path, capsys):
     finally:
         del os.environ["HDFRA_BOOT_TIMEOUT_S"]
     err = capsys.readouterr().err
-    assert rc == 3 and "never appeared within" in err and "ValveJ1" in err
+    assert rc == 2 and "never appeared within" in err and "ValveJ1" in err
     assert err.count("\n") == 1
 
 
