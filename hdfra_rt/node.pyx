@@ -89,6 +89,9 @@ cdef class ControllerNode:
     cdef long hb_period           # substeps between heartbeats (0: none in the schedule)
     cdef long k_last_hb           # substep of the last heartbeat
     cdef long k_last_tx           # substep whose loop frames were sent last (-1: none yet)
+    cdef long k_last_sync         # substep whose SYNC was sent last (-1: none yet)
+    cdef int sync_catchup_period  # devices count SYNCs: their phase period (0: they read the counter)
+    cdef readonly long catchup_syncs   # SYNCs sent late for substeps an overrun skipped
     cdef object own_ids           # frame ids this node sends (echoes are ignored)
     cdef int sync_overflow        # SYNC counter 1..overflow (0: SYNC without counter)
     cdef uint32_t id_sync
@@ -218,6 +221,11 @@ cdef class ControllerNode:
         memset(&self.cmd, 0, sizeof(Command))
         self.k = 0
         self.k_last_tx = -1
+        self.k_last_sync = -1
+        self.catchup_syncs = 0
+        # CiA 301 devices (mapped PDOs) send a synchronous TPDO on every n-th SYNC they
+        # receive: a SYNC the loop skips shifts their phase against the schedule for good
+        self.sync_catchup_period = schedule.sync_phase_period() if prof.pdos else 0
         self.substeps_run = 0
         self.k_active = -1
         self.have_all = 0
@@ -409,9 +417,24 @@ cdef class ControllerNode:
         return self._send(<uint32_t>self.estop_id, out, self.codec.msgs[self.codec.i_estop].dlc)
 
     cdef void _send_sync(self) noexcept nogil:
+        """This substep's SYNC. When an overrun skipped substeps and the devices count
+        SYNCs, first the skipped substeps' SYNCs (modulo the devices' phase period, with
+        their counters): every device stays in the schedule's phase, so the answers the
+        loop waits for and the supervisor's synchronous window stay right. (Their answers
+        arrive in this substep, late by what the overrun cost.)"""
+        cdef long kk, s
+        if self.sync_catchup_period > 0 and 0 <= self.k_last_sync < self.k - 1:
+            s = (self.k - self.k_last_sync - 1) % self.sync_catchup_period
+            for kk in range(self.k - s, self.k):
+                self._send_sync_k(kk)
+            self.catchup_syncs += s
+        self._send_sync_k(self.k)
+        self.k_last_sync = self.k
+
+    cdef void _send_sync_k(self, long k) noexcept nogil:
         cdef uint8_t out[CODEC_MAX_DLC]
         cdef int n = self.codec.msgs[self.codec.i_sync].dlc
-        self.codec.encode_sync(<uint8_t>(self.k % self.sync_overflow + 1) if self.sync_overflow else 0, out)
+        self.codec.encode_sync(<uint8_t>(k % self.sync_overflow + 1) if self.sync_overflow else 0, out)
         self._send_io(self.id_sync, out, n)
 
     # ------------------------------------------------------------------ frames in
@@ -777,7 +800,7 @@ cdef class ControllerNode:
         counts = dict(self.codec.counters)
         return {"frames_sent": int(self.frames_sent), "frames_received": int(self.frames_received),
                 "frames_rejected": int(self.frames_rejected), "missing_frames": int(self.missing_frames),
-                "late_frames": int(self.late_frames),
+                "late_frames": int(self.late_frames), "catchup_syncs": int(self.catchup_syncs),
                 "rejected_by_reason": counts, "io_path": self.io_path,
                 "frame_io": self.io.counters() if self.io is not None else None}
 

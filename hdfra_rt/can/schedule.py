@@ -161,6 +161,12 @@ class Schedule:
                 out.append(e.message)
         return out
 
+    def sync_phase_period(self) -> int:
+        """The lcm of the SYNC-triggered TPDO periods (substeps): devices that count SYNCs
+        (CiA 301) are back in the schedule's phase after a multiple of it."""
+        periods = [self.period_substeps(e) for e in self.entries if e.trigger == "sync"]
+        return math.lcm(*periods) if periods else 1
+
     def hyperperiod_substeps(self) -> int:
         periods = [self.period_substeps(e) for e in self.entries if e.trigger != "timer"]
         return math.lcm(*periods) if periods else 1

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from conftest import raw_range
+from signal_ranges import raw_range
 from hdfra_rt.can import e2e
 from hdfra_rt.can.codec import Codec, CodecError, RX_OK, RX_OUT_OF_RANGE, RX_UNKNOWN_ID
 from hdfra_rt.can.profile import load_profile

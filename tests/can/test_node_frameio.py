@@ -185,3 +185,53 @@ def test_frames_due_in_a_substep_an_overrun_skipped_go_out_at_the_next_one(pair)
     assert sorted(f for f in frames_heard(dev, 0.02) if f in cmd_ids) == sorted(cmd_ids)
     node.io_and_step(2, 2, 22 * CFG.substep_s)
     assert [f for f in frames_heard(dev, 0.02) if f in cmd_ids] == []
+
+
+def _syncs_heard(dev, sync_id) -> list[bytes]:
+    out = []
+    while (m := dev.recv(0.02)) is not None:
+        if m.arbitration_id == sync_id:
+            out.append(bytes(m.data))
+    return out
+
+
+def test_syncs_an_overrun_skipped_are_sent_late_so_counting_devices_keep_their_phase(pair):
+    """CiA 301 devices send a synchronous TPDO on every n-th SYNC they receive: a SYNC
+    the loop skips would shift them against the schedule for good (the loop then waits
+    for answers that come a substep later, and the supervisor trips on late frames).
+    So the skipped substeps' SYNCs go out first, with their counters, modulo the
+    devices' phase period (here lcm(2, 10, 20) = 20)."""
+    bus, dev, codec = pair
+    assert PROFILE.pdos                                       # the cia profile: counting devices
+    node = make_node(bus, codec)
+    node.open_io()
+    node.answer_timeout_s = 0.0
+    h = CFG.substep_s
+    node.io_and_step(0, 0, 0.0)
+    assert _syncs_heard(dev, codec.sync_id) == [bytes([1])]
+    node.io_and_step(3, 0, 3 * h)                             # substeps 1 and 2 skipped
+    assert _syncs_heard(dev, codec.sync_id) == [bytes([2]), bytes([3]), bytes([4])]
+    node.io_and_step(9, 2, 29 * h)                            # 25 skipped: 25 % 20 = 5 sent
+    assert _syncs_heard(dev, codec.sync_id) == [bytes([c]) for c in range(25, 31)]
+    assert node.bus_stats()["catchup_syncs"] == 2 + 5
+
+
+def test_devices_that_read_the_sync_counter_get_no_late_syncs():
+    """hdfra-e2e devices take their phase from the SYNC counter itself: nothing to catch up."""
+    from hdfra_rt.can.profile import load_profile
+
+    prof = load_profile("hdfra-e2e")
+    a, b = open_pair(names=("controller", "device"))
+    codec = ControllerCodec(prof)
+    bus = CanBus(a, "unixcan:test", "unixcan", "test", rx_ids=codec.rx_ids)
+    try:
+        node = ControllerNode(bus, make_controller("cc", CFG), prof.schedule(CFG.major_period_s, CFG.substeps),
+                              codec)
+        node.open_io()
+        node.answer_timeout_s = 0.0
+        node.io_and_step(0, 0, 0.0)
+        node.io_and_step(3, 0, 3 * CFG.substep_s)
+        assert len(_syncs_heard(b, codec.sync_id)) == 2 and node.bus_stats()["catchup_syncs"] == 0
+    finally:
+        bus.shutdown()
+        b.shutdown()
