@@ -255,6 +255,11 @@ class PlantSimulator:
         last_sync_wall: float | None = None
         lockstep = self.mode == "lockstep"
         try:
+            # power-up: a node that was off heard nothing; frames queued on the simulator's
+            # bus before it started (boot probes of a controller waiting for it) are not
+            # answered now, all at once
+            while self._recv(0.0) is not None:
+                pass
             boot = self.devices.boot(0.0)
             if self.commissioned:
                 self.devices.apply_plan(self.devices.plan(), store=True)

@@ -193,6 +193,25 @@ class SdoLink:
             sdo.responses.get_nowait()
         return sdo
 
+    def settle(self, node_id: int, quiet_s: float | None = None, limit_s: float = 5.0) -> int:
+        """Drop the node's SDO answers until none has come for ``quiet_s`` (default: the SDO
+        timeout, at most 0.2 s), for at most ``limit_s``: a device that answers a backlog of
+        requests late (a burst of boot probes) is done before the next transfer. Returns
+        how many were dropped."""
+        sdo = self.node(node_id).sdo
+        quiet = min(self.sdo_timeout_s, 0.2) if quiet_s is None else quiet_s
+        t_end = time.monotonic() + limit_s
+        dropped = 0
+        last = time.monotonic()
+        while time.monotonic() < t_end and time.monotonic() - last < quiet:
+            if sdo.responses.empty():
+                time.sleep(min(0.01, quiet))
+                continue
+            sdo.responses.get_nowait()
+            dropped += 1
+            last = time.monotonic()
+        return dropped
+
     def upload(self, node_id: int, index: int, sub: int) -> bytes:
         return bytes(self._fresh(node_id).upload(index, sub))
 
@@ -529,9 +548,10 @@ def _transfer(link: SdoLink, step: Step) -> bytes:
             except SdoCommunicationError as exc:
                 # the answer to another object: a late answer to an earlier request (a boot
                 # probe's, on a loaded machine) was taken for this one. Transfers are
-                # idempotent: drop what is queued and ask again
+                # idempotent: drop the late answers until the device is quiet, and ask again
                 if "instead" not in str(exc) or attempt == SDO_ATTEMPTS - 1:
                     raise
+                link.settle(step.node_id)
         raise AssertionError("unreachable")
     except SdoAbortedError as exc:
         code = int(exc.code)

@@ -248,3 +248,42 @@ def test_out_of_process_on_socketcan(controller_factory, cantools_db, tmp_path):
             proc.terminate()
             proc.wait(10)
     assert np.load(tmp_path / "t.npz")["t"].shape == (45,)
+
+
+def test_frames_sent_before_power_up_are_not_answered_after_it():
+    """A node that is off hears nothing: SDO requests a waiting controller sent to the
+    simulator's bus before it started (boot probes) get no answer once it runs; a
+    request after its boot-up does."""
+    import uuid
+
+    import can
+
+    from hil.plant_sim import PlantSimulator
+    from hil.scenarios import get_scenario
+
+    spec = f"virtual:poweroff-{uuid.uuid4().hex[:6]}"
+    sim = PlantSimulator(spec, scenario=get_scenario("paper-nominal"), mode="realtime", record_frames=False,
+                         bus_profile="cia")
+    ctl = can.Bus(interface="virtual", channel=spec.split(":", 1)[1])
+    valve = sim.devices.valves[0].node_id
+    probe = can.Message(arbitration_id=0x600 + valve, data=bytes([0x40, 0x00, 0x10, 0, 0, 0, 0, 0]),
+                        is_extended_id=False)
+    try:
+        for _ in range(5):
+            ctl.send(probe)
+        sim.start()
+
+        def sdo_answers(listen_s):         # heartbeats keep coming: listen for a while
+            n, t_end = 0, time.monotonic() + listen_s
+            while (left := t_end - time.monotonic()) > 0:
+                m = ctl.recv(left)
+                n += m is not None and m.arbitration_id == 0x580 + valve
+            return n
+
+        assert sdo_answers(0.5) == 0                  # the boot-ups came, no answer to the old probes
+        ctl.send(probe)
+        assert sdo_answers(0.5) == 1
+    finally:
+        sim.stop()
+        sim.join(10)
+        ctl.shutdown()
