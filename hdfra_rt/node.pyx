@@ -56,6 +56,7 @@ def _choices(db, message, signal):
 
 cdef enum:
     MAX_EXPECTED = 64             # answers one SYNC may expect (a bit each in a uint64 mask)
+    MAX_CATCHUP = 1000            # controller substeps run late after one overrun, at most (1 s)
 
 
 cdef inline double _mono_s() noexcept nogil:
@@ -92,6 +93,7 @@ cdef class ControllerNode:
     cdef long k_last_sync         # substep whose SYNC was sent last (-1: none yet)
     cdef int sync_catchup_period  # devices count SYNCs: their phase period (0: they read the counter)
     cdef readonly long catchup_syncs   # SYNCs sent late for substeps an overrun skipped
+    cdef readonly long catchup_substeps    # controller steps run late for them
     cdef object own_ids           # frame ids this node sends (echoes are ignored)
     cdef int sync_overflow        # SYNC counter 1..overflow (0: SYNC without counter)
     cdef uint32_t id_sync
@@ -223,6 +225,7 @@ cdef class ControllerNode:
         self.k_last_tx = -1
         self.k_last_sync = -1
         self.catchup_syncs = 0
+        self.catchup_substeps = 0
         # CiA 301 devices (mapped PDOs) send a synchronous TPDO on every n-th SYNC they
         # receive: a SYNC the loop skips shifts their phase against the schedule for good
         self.sync_catchup_period = schedule.sync_phase_period() if prof.pdos else 0
@@ -518,8 +521,10 @@ cdef class ControllerNode:
         self._send_sync()
         # the devices answer a SYNC within a few hundred microseconds: wait for this
         # SYNC's process data up to answer_timeout_s, then go on with what arrived
-        # (a late frame is used in the next substep; the safety chain sees the gap)
-        self._wait_substep(self.answer_timeout_s, False, -1.0)
+        # (a late frame is used in the next substep; the safety chain sees the gap).
+        # Once tripped the nodes are stopped: nothing will answer, nothing to wait for
+        if self.t_trip < 0:
+            self._wait_substep(self.answer_timeout_s, False, -1.0)
         self._drain_io(NULL, 0, &none)
 
     def drain(self, int max_frames=256):
@@ -589,7 +594,8 @@ cdef class ControllerNode:
                 self.k_active = self.k
         if self.k_active >= 0:
             with nogil:
-                status = self.ctrl.substep(&self.meas, &self.cmd)
+                status = self._catch_up()
+                status |= self.ctrl.substep(&self.meas, &self.cmd)
         else:
             for j in range(3):
                 self.cmd.valve_current_a[j] = 0.0
@@ -613,6 +619,25 @@ cdef class ControllerNode:
         if self.on_substep is not None:
             self.on_substep(self)
         self.k += 1
+        return status
+
+    cdef int _catch_up(self) noexcept nogil:
+        """The substeps an overrun skipped, stepped on the measurement at hand (a few
+        microseconds each): the controller counts its time in substeps, and its reference,
+        TD, observers and major cycle must stay on the bus's clock. Without it every
+        skipped period put the reference one substep further behind the arm, for good.
+        A gap of more than MAX_CATCHUP substeps moves the clock without stepping."""
+        cdef long behind = self.k - self.ctrl.k_sub
+        cdef int status = 0
+        if behind <= 0:
+            return 0
+        if behind > MAX_CATCHUP:
+            self.ctrl.k_sub = self.k - MAX_CATCHUP
+            behind = MAX_CATCHUP
+        self.catchup_substeps += behind
+        while behind > 0:
+            status |= self.ctrl.substep(&self.meas, &self.cmd)
+            behind -= 1
         return status
 
     cdef void _send_loop_frames(self) noexcept nogil:
@@ -801,6 +826,7 @@ cdef class ControllerNode:
         return {"frames_sent": int(self.frames_sent), "frames_received": int(self.frames_received),
                 "frames_rejected": int(self.frames_rejected), "missing_frames": int(self.missing_frames),
                 "late_frames": int(self.late_frames), "catchup_syncs": int(self.catchup_syncs),
+                "catchup_substeps": int(self.catchup_substeps),
                 "rejected_by_reason": counts, "io_path": self.io_path,
                 "frame_io": self.io.counters() if self.io is not None else None}
 

@@ -235,3 +235,49 @@ def test_devices_that_read_the_sync_counter_get_no_late_syncs():
     finally:
         bus.shutdown()
         b.shutdown()
+
+
+def _every_measurement_frame() -> list[can.Message]:
+    """One frame of every encoder, pressure and strain TPDO, mid-range values."""
+    out = []
+    for role in ("encoder.position", "pressure.a", "pressure.b", "strain.gauge1", "strain.gauge2"):
+        for j in (1, 2, 3):
+            try:
+                ref = PROFILE.require(role, joint=j)
+            except Exception:  # noqa: BLE001 - strain roles have no joint
+                try:
+                    ref = PROFILE.require(role)
+                except Exception:  # noqa: BLE001
+                    continue
+            msg = PROFILE.db.get_message_by_name(ref.message)
+            values = {s.name: 0 for s in msg.signals}           # status 0 = OK
+            values[ref.signal] = 1.0e6 if role.startswith("pressure") else 0.0
+            data = Codec(PROFILE, node=msg.senders[0]).encode(ref.message, values)
+            out.append(can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False))
+    return list({m.arbitration_id: m for m in out}.values())
+
+
+def test_the_controller_steps_through_substeps_an_overrun_skipped(pair):
+    """The controller counts its time in substeps (reference, TD, observers, major
+    cycle): after an overrun it runs the skipped ones on the measurement at hand, so its
+    clock stays the bus's instead of falling one substep behind per skipped period."""
+    from hdfra_rt.reference import paper_reference_table
+
+    bus, dev, codec = pair
+    h = CFG.substep_s
+    ctrl = make_controller("cc", CFG)
+    ctrl.set_reference(paper_reference_table(None, 1.0, h), h)
+    node = ControllerNode(bus, ctrl, PROFILE.schedule(CFG.major_period_s, CFG.substeps), codec)
+    node.open_io()
+    node.answer_timeout_s = 0.0
+    for m in _every_measurement_frame():
+        dev.send(m)
+    time.sleep(0.02)
+    node.io_and_step(0, 0, 0.0)
+    assert node.progress_fields()["active"], node.progress_fields()
+    node.io_and_step(1, 0, 1 * h)
+    assert node.bus_stats()["catchup_substeps"] == 0
+    node.io_and_step(5, 0, 5 * h)                              # 2, 3 and 4 skipped
+    assert node.bus_stats()["catchup_substeps"] == 3
+    node.io_and_step(6, 0, 6 * h)
+    assert node.bus_stats()["catchup_substeps"] == 3
