@@ -38,5 +38,10 @@ def test_hdfra_rt_run_drives_the_simulated_arm(tmp_path, capsys):
     # (a record's `skipped` counts the periods missed after it: the last one's lie past the run)
     assert len(rec) > 100 and int(rec["cycle"][-1]) + 1 - len(rec) - int(rec["skipped"][:-1].sum()) == int(rec["cycle"][0])
     truth = sim.ground_truth()
-    assert abs(len(truth["t"]) - len(rec)) <= 2       # the plant answered every SYNC sent
+    # the plant answered every SYNC sent: one per substep run, and the SYNCs of the
+    # substeps an overrun skipped, sent late (modulo the devices' phase period, 20 on cia)
+    import numpy as np
+
+    late_syncs = int(((np.diff(rec["cycle"].astype(np.int64)) - 1) % 20).sum())
+    assert abs(len(truth["t"]) - (len(rec) + late_syncs)) <= 2
     assert abs(truth["current_a"]).max() > 0.0        # and the valves were driven (0 after the safe stop)
