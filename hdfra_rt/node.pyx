@@ -94,6 +94,8 @@ cdef class ControllerNode:
     cdef int sync_catchup_period  # devices count SYNCs: their phase period (0: they read the counter)
     cdef readonly long catchup_syncs   # SYNCs sent late for substeps an overrun skipped
     cdef readonly long catchup_substeps    # controller steps run late for them
+    cdef int sync_grace           # how late the oldest catch-up SYNC went out (substeps)
+    cdef long k_grace             # the substep that sent them (-1: none)
     cdef object own_ids           # frame ids this node sends (echoes are ignored)
     cdef int sync_overflow        # SYNC counter 1..overflow (0: SYNC without counter)
     cdef uint32_t id_sync
@@ -226,6 +228,8 @@ cdef class ControllerNode:
         self.k_last_sync = -1
         self.catchup_syncs = 0
         self.catchup_substeps = 0
+        self.sync_grace = 0
+        self.k_grace = -1
         # CiA 301 devices (mapped PDOs) send a synchronous TPDO on every n-th SYNC they
         # receive: a SYNC the loop skips shifts their phase against the schedule for good
         self.sync_catchup_period = schedule.sync_phase_period() if prof.pdos else 0
@@ -431,6 +435,11 @@ cdef class ControllerNode:
             for kk in range(self.k - s, self.k):
                 self._send_sync_k(kk)
             self.catchup_syncs += s
+            if s > 0:
+                # their answers come now, s substeps after the schedule's SYNC: the
+                # supervisor's synchronous window allows for that while they arrive
+                self.sync_grace = <int>s
+                self.k_grace = self.k
         self._send_sync_k(self.k)
         self.k_last_sync = self.k
 
@@ -685,6 +694,8 @@ cdef class ControllerNode:
         sup.inp.substep = self.k % 240
         sup.inp.fresh_mask = self.meas.fresh_mask
         sup.inp.ctrl_status = status
+        # for as long as the window lets an answer take (then they are late by the device)
+        sup.inp.sync_late_substeps = self.sync_grace if 0 <= self.k - self.k_grace <= sup.p.sync_window else 0
         self._safety_demand(sup)
         with nogil:
             state = sup.check(&self.meas, &self.cmd)

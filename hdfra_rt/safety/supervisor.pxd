@@ -79,6 +79,8 @@ cdef struct SafetyIn:
     double demand_rad[3]               # position demand (the controller's TD output) at demand_t_s
     double demand_rate_rad_s[3]        # its rate, to refer it to an encoder's sample time
     double demand_t_s
+    int32_t sync_late_substeps         # this substep sent the SYNCs of skipped substeps, the oldest
+                                       # this many substeps late: answers that late are on time
 
 cdef struct SafetyParams:
     double timeout_s[SAFETY_N_MON]

@@ -505,7 +505,9 @@ cdef class Supervisor:
                 if kk < 0:
                     kk += p.period_k[m]
                 late = <int>kk
-                if late > p.sync_window:
+                # an answer to a SYNC the loop sent late (after its own overrun) is late
+                # by the loop, not by the device: the overrun is the timing log's to show
+                if late > p.sync_window + inp.sync_late_substeps:
                     self._cause(CAUSE_LATE_FRAME, m, late, late, p.sync_window)
             s.last_t[m] = t
             s.seen[m] = 1
@@ -723,12 +725,13 @@ cdef class Supervisor:
 
     # ------------------------------------------------------------------ Python API
     def check_py(self, double t_s, long long substep, MeasurementBuffer meas not None,
-                 CommandBuffer cmd=None, int ctrl_status=0, fresh_mask=None):
-        """Python-level check (tests, tools): sets ``t_s``, ``substep``, ``ctrl_status``
-        and the fresh mask (default: the measurement's), runs ``check``; returns the
-        state (SAFETY_*). With ``cmd`` and a trip, ``cmd`` is overwritten by the safe
-        command."""
+                 CommandBuffer cmd=None, int ctrl_status=0, fresh_mask=None, int sync_late_substeps=0):
+        """Python-level check (tests, tools): sets ``t_s``, ``substep``, ``ctrl_status``,
+        ``sync_late_substeps`` and the fresh mask (default: the measurement's), runs
+        ``check``; returns the state (SAFETY_*). With ``cmd`` and a trip, ``cmd`` is
+        overwritten by the safe command."""
         cdef int st
+        self.inp.sync_late_substeps = sync_late_substeps
         self.inp.t_s = t_s
         self.inp.substep = substep
         self.inp.ctrl_status = ctrl_status

@@ -42,6 +42,9 @@ def test_hdfra_rt_run_drives_the_simulated_arm(tmp_path, capsys):
     # substeps an overrun skipped, sent late (modulo the devices' phase period, 20 on cia)
     import numpy as np
 
-    late_syncs = int(((np.diff(rec["cycle"].astype(np.int64)) - 1) % 20).sum())
-    assert abs(len(truth["t"]) - (len(rec) + late_syncs)) <= 2
+    gaps = (np.diff(rec["cycle"].astype(np.int64)) - 1) % 20
+    sent = len(rec) + int(gaps.sum())
+    # (the plant may be stopped before it reads the last substep's burst)
+    last_burst = 1 + (int(gaps[-1]) if len(gaps) else 0)
+    assert -2 <= sent - len(truth["t"]) <= 2 + last_burst, (sent, len(truth["t"]), last_burst)
     assert abs(truth["current_a"]).max() > 0.0        # and the valves were driven (0 after the safe stop)

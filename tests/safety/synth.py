@@ -56,6 +56,7 @@ class Traffic:
         self.signal_hooks = []
         self.demand = None            # t -> (pos[3], rate[3], t_demand): the controller's demand
         self.ctrl_status = 0
+        self.sync_late = None         # k -> how late this substep's oldest SYNC went out (catch-up)
         self.k = 0
         self.t_trip = None
         self.states = []
@@ -121,7 +122,8 @@ class Traffic:
         self.cmd.set(sig["current"], (7, 7, 7))
         if self.demand is not None:
             self.sup.set_demand_py(*self.demand(t))
-        st = self.sup.check_py(t, k, self.meas, self.cmd, self.ctrl_status)
+        st = self.sup.check_py(t, k, self.meas, self.cmd, self.ctrl_status,
+                               sync_late_substeps=self.sync_late(k) if self.sync_late else 0)
         if not self.armed and t >= self.arm_at - 1e-12:
             self.arm_result = self.sup.arm(t)
             self.armed = self.arm_result[0]

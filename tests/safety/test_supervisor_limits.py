@@ -231,3 +231,30 @@ def test_bus_error_frames_and_bus_off():
     tr.sup.set_inputs(bus_off=1)
     tr.run(1.002)
     assert tr.sup.first_cause()["cause"] == "bus_errors"
+
+
+def test_answers_to_syncs_sent_late_by_the_loop_are_on_time():
+    """After an overrun the loop sends the skipped substeps' SYNCs late (hdfra_rt.node):
+    their answers arrive as many substeps after the schedule's SYNC, on time for the SYNC
+    that asked. Said so (``sync_late_substeps``), the window allows for it; the same
+    frames with nothing said are late."""
+    def run(say):
+        tr = Traffic()
+        queue = []
+
+        def stall(k, t, frames):             # a 4-substep stall at 2 s: frames of 2.000-2.003 s come at 2.004
+            if 2000 <= k < 2004:
+                queue.append(frames)
+                return []
+            if k == 2004:
+                return [f for q in queue for f in q] + frames
+            return frames
+        tr.frame_hooks.append(stall)
+        if say:
+            tr.sync_late = lambda k: 4 if 2004 <= k <= 2006 else 0
+        tr.run(2.1, stop_on_trip=True)
+        return tr
+
+    assert run(say=True).t_trip is None
+    late = run(say=False)
+    assert late.sup.first_cause()["cause"] == "late_frame"
