@@ -56,7 +56,8 @@ def _choices(db, message, signal):
 
 cdef enum:
     MAX_EXPECTED = 64             # answers one SYNC may expect (a bit each in a uint64 mask)
-    MAX_CATCHUP = 1000            # controller substeps run late after one overrun, at most (1 s)
+    MAX_CATCHUP = 10              # controller substeps run late after one overrun, at most (one
+                                  # major cycle: a machine that cannot keep up must not spiral)
 
 
 cdef inline double _mono_s() noexcept nogil:

@@ -281,3 +281,7 @@ def test_the_controller_steps_through_substeps_an_overrun_skipped(pair):
     assert node.bus_stats()["catchup_substeps"] == 3
     node.io_and_step(6, 0, 6 * h)
     assert node.bus_stats()["catchup_substeps"] == 3
+    # a long stall: at most one major cycle is stepped, the clock jumps the rest (a
+    # machine that cannot keep up must not spend ever longer catching up)
+    node.io_and_step(7, 3, 37 * h)                             # 30 skipped
+    assert node.bus_stats()["catchup_substeps"] == 3 + 10
