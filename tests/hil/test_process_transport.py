@@ -131,6 +131,8 @@ class _Run:
     transport: list[str] = ["--transport", "process"]
     mode = "realtime"
     start_timeout_s = 120.0
+    stop_timeout_s = 120.0        # the clean stop: safe state, logs, the plant's ground truth
+    plant_exit_s = 10.0
 
     def __init__(self):
         self.proc = subprocess.Popen(
@@ -151,9 +153,9 @@ class _Run:
             if "pid/paper-nominal:" in line:
                 self.started.set()
 
-    def finish(self, timeout=120.0) -> int:
+    def finish(self, timeout=None) -> int:
         try:
-            return self.proc.wait(timeout)
+            return self.proc.wait(self.stop_timeout_s if timeout is None else timeout)
         finally:
             if self.proc.poll() is None:
                 self.proc.kill()
@@ -172,7 +174,7 @@ def test_a_signal_to_the_controller_stops_both_processes_cleanly(signo, code, ru
     rc = run.finish()
     assert rc == code, run.stderr[-2000:]
     assert "Traceback" not in run.stderr
-    assert _wait(lambda: not _alive(run.plant), 10.0), "the plant process was left running"
+    assert _wait(lambda: not _alive(run.plant), run.plant_exit_s), "the plant process was left running"
 
 
 def test_killing_the_plant_stops_the_controller_with_one_line(run_cls=_Run):

@@ -21,6 +21,10 @@ class _VcanRun(host._Run):
     transport = ["--transport", "socketcan", "--channel", iface_of(kernel_bus() or "socketcan:vcan0")]
     mode = "lockstep"
     start_timeout_s = 900.0
+    # the emulated guest is ~30 times slower: the clean stop (safe state, timing log, the
+    # plant saving its ground truth) takes minutes there
+    stop_timeout_s = 900.0
+    plant_exit_s = 300.0
 
 
 def test_sigterm_to_the_controller_stops_both_processes_cleanly():
