@@ -132,12 +132,13 @@ class _Run:
     mode = "realtime"
     start_timeout_s = 120.0
     stop_timeout_s = 120.0        # the clean stop: safe state, logs, the plant's ground truth
+    duration = "600"              # long enough never to end before the test acts
     plant_exit_s = 10.0
 
     def __init__(self):
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "hil", "run", *self.transport, "--mode", self.mode, "--controller",
-             "pid", "--scenario", "paper-nominal", "--duration", "600"],
+             "pid", "--scenario", "paper-nominal", "--duration", self.duration],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=str(ROOT))
         self.err: list[str] = []
         self.started = threading.Event()

@@ -24,6 +24,9 @@ class _VcanRun(host._Run):
     # the emulated guest is ~30 times slower: the clean stop (safe state, timing log, the
     # plant saving its ground truth) takes minutes there
     stop_timeout_s = 900.0
+    # and its reference for 600 s would exceed the trajectory's evaluation budget (issue 17):
+    # 60 s of lockstep is still hours of emulated time
+    duration = "60"
     plant_exit_s = 300.0
 
 
