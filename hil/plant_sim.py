@@ -34,7 +34,6 @@ realtime at ``duration_s`` or the same SYNC timeout.
 """
 from __future__ import annotations
 
-import gc
 import json
 import math
 import os
@@ -255,7 +254,7 @@ class PlantSimulator:
         self._t0 = wall0
         last_sync_wall: float | None = None
         lockstep = self.mode == "lockstep"
-        own_gc = False
+        frozen = None
         try:
             # power-up: a node that was off heard nothing; frames queued on the simulator's
             # bus before it started (boot probes of a controller waiting for it) are not
@@ -267,14 +266,13 @@ class PlantSimulator:
                 self.devices.apply_plan(self.devices.plan(), store=True)
             self.devices.observe(self._truth.read(self.sim))    # the plant at rest, for SDO reads
             self._send(boot)
-            own_gc = not lockstep and threading.current_thread() is threading.main_thread()
-            if own_gc:
-                # in its own process: no collector pauses while it keeps pace with the
-                # wall clock (the controller's loop does the same, hdfra_rt.rt.rtsettings);
-                # as a thread beside the controller the collector is the loop's to manage
-                gc.collect()
-                gc.freeze()
-                gc.disable()
+            # in its own process: no collector pauses while it keeps pace with the wall
+            # clock (as the controller's loop); as a thread beside the controller the
+            # collector is the loop's to manage
+            from hdfra_rt.rt.rtsettings import GcFrozen
+
+            frozen = GcFrozen(not lockstep and threading.current_thread() is threading.main_thread())
+            frozen.__enter__()
             self.ready.set()
             while not self._stop.is_set():
                 msg = self._recv(0.05 if lockstep else 0.0005)
@@ -307,9 +305,8 @@ class PlantSimulator:
             else:
                 self.end_reason = self.end_reason or "stopped"
         finally:
-            if own_gc:
-                gc.enable()
-                gc.unfreeze()
+            if frozen is not None:
+                frozen.__exit__(None, None, None)
             self.summary = self._summary(time.monotonic() - wall0)
             self.close()
         return self.summary

@@ -10,8 +10,9 @@ No timing is asserted: inside an emulated guest timing means nothing.
 """
 from __future__ import annotations
 
-import math
+import importlib.util
 import re
+from pathlib import Path
 
 import pytest
 
@@ -28,17 +29,12 @@ ROUNDS = 18                      # > 16: every alive counter wraps once
 BUS = load_controller_config().bus
 
 
-def raw_range(sig):
-    if sig.is_signed:
-        lo, hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
-    else:
-        lo, hi = 0, (1 << sig.length) - 1
-    s, o = sig.scale, sig.offset
-    if sig.minimum is not None:
-        lo = max(lo, math.ceil((sig.minimum - o) / s - 1e-6))
-    if sig.maximum is not None:
-        hi = min(hi, math.floor((sig.maximum - o) / s + 1e-6))
-    return lo, hi
+# the tests' own raw-range oracle (tests/can is not a package: loaded by path)
+_spec = importlib.util.spec_from_file_location(
+    "hdfra_vcan_signal_ranges", Path(__file__).resolve().parents[1] / "can" / "signal_ranges.py")
+_ranges = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_ranges)
+raw_range = _ranges.raw_range
 
 
 def values_for(prof, msg, r: int) -> dict:
