@@ -9,6 +9,7 @@ orifices, first-order spool). Equations and every parameter choice: docs/model.m
 """
 from libc.math cimport sqrt, sin, cos, fabs, pow, isfinite, expm1
 from libc.string cimport memcpy
+from hil.plant.spd_solve cimport cholesky_solve5
 import numpy as np
 cimport numpy as cnp
 
@@ -50,35 +51,6 @@ cdef inline double _limit_factor(double p, double pdot, double pmin, double pmax
         if pmax - p < 75.0 * P_KNEE:
             return -expm1(-(pmax - p) / P_KNEE)
     return 1.0
-
-
-cdef inline int _cholesky_solve5(double* A, double* b) noexcept nogil:
-    # A (5x5, SPD, row-major) is overwritten by its Cholesky factor; b by the solution
-    cdef int i, j, k
-    cdef double s
-    for j in range(5):
-        s = A[j * 5 + j]
-        for k in range(j):
-            s -= A[j * 5 + k] * A[j * 5 + k]
-        if s <= 0.0:
-            return -1
-        A[j * 5 + j] = sqrt(s)
-        for i in range(j + 1, 5):
-            s = A[i * 5 + j]
-            for k in range(j):
-                s -= A[i * 5 + k] * A[j * 5 + k]
-            A[i * 5 + j] = s / A[j * 5 + j]
-    for i in range(5):
-        s = b[i]
-        for k in range(i):
-            s -= A[i * 5 + k] * b[k]
-        b[i] = s / A[i * 5 + i]
-    for i in range(4, -1, -1):
-        s = b[i]
-        for k in range(i + 1, 5):
-            s -= A[k * 5 + i] * b[k]
-        b[i] = s / A[i * 5 + i]
-    return 0
 
 
 cdef void plant_derivative(const PlantModel* m, const double* y, const double* i_cmd,
@@ -159,7 +131,7 @@ cdef void plant_derivative(const PlantModel* m, const double* y, const double* i
     # joint acceleration disturbance d (paper eq. 34): a generalised force D[:, :3] d
     for j in range(5):
         rhs[j] = Q[j] - h[j] + D[j * 5 + 0] * m.d_acc[0] + D[j * 5 + 1] * m.d_acc[1] + D[j * 5 + 2] * m.d_acc[2]
-    _cholesky_solve5(D, rhs)
+    cholesky_solve5(D, rhs)
     for j in range(5):
         ydot[j] = qd[j]
         ydot[IY_QD + j] = rhs[j]

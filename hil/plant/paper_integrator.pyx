@@ -13,6 +13,8 @@ and every reading of Table 3: docs/model.md ("The paper's plant").
 from libc.math cimport sqrt, fabs, isfinite
 import numpy as np
 
+from hil.plant.spd_solve cimport cholesky_solve5
+
 cdef extern from "arm_dynamics.h" nogil:
     void arm_mass_matrix(const double *q, const double *prm, double *D)
     void arm_bias(const double *q, const double *qd, const double *prm, double *h)
@@ -40,34 +42,6 @@ cdef struct PaperModel:
     double d_torque_rate[3]    # injected torque-rate disturbance d1 (N m/s)
 
 
-cdef inline int _cholesky_solve5(double* A, double* b) noexcept nogil:
-    cdef int i, j, k
-    cdef double s
-    for j in range(5):
-        s = A[j * 5 + j]
-        for k in range(j):
-            s -= A[j * 5 + k] * A[j * 5 + k]
-        if s <= 0.0:
-            return -1
-        A[j * 5 + j] = sqrt(s)
-        for i in range(j + 1, 5):
-            s = A[i * 5 + j]
-            for k in range(j):
-                s -= A[i * 5 + k] * A[j * 5 + k]
-            A[i * 5 + j] = s / A[j * 5 + j]
-    for i in range(5):
-        s = b[i]
-        for k in range(i):
-            s -= A[i * 5 + k] * b[k]
-        b[i] = s / A[i * 5 + i]
-    for i in range(4, -1, -1):
-        s = b[i]
-        for k in range(i + 1, 5):
-            s -= A[k * 5 + i] * b[k]
-        b[i] = s / A[i * 5 + i]
-    return 0
-
-
 cdef void paper_derivative(const PaperModel* m, const double* y, const double* i_cmd,
                            double* ydot) noexcept nogil:
     cdef double D[25]
@@ -88,7 +62,7 @@ cdef void paper_derivative(const PaperModel* m, const double* y, const double* i
     for j in range(3):
         # eq. 15 (with the FHS disturbance d1 of eq. 58)
         ydot[PIY_U + j] = -m.A[j] * u[j] - m.B[j] * qd[j] + m.C[j] * i_cmd[j] + m.d_torque_rate[j]
-    _cholesky_solve5(D, rhs)
+    cholesky_solve5(D, rhs)
     for j in range(5):
         ydot[j] = qd[j]
         ydot[PIY_QD + j] = rhs[j]
