@@ -27,7 +27,7 @@ CiA 301 SYNC rules) at node time t_n:
 
 Lockstep: t_n = n * dt, whatever the wall clock: deterministic for a seed and as fast as
 the computation (the simulator waits for SYNC). Realtime: t is the wall clock since
-start; the plant also advances between SYNCs (in whole integrator steps), device timers
+start; the plant also advances between SYNCs (to the exact time of each event), device timers
 (heartbeats, heartbeat consumer, setpoint watchdog) run on the wall clock even without
 SYNC. Lockstep ends when no SYNC arrives for ``sync_timeout_s`` (or at ``duration_s``);
 realtime at ``duration_s`` or the same SYNC timeout.
@@ -198,9 +198,11 @@ class PlantSimulator:
         self.n_sync = 0                 # SYNCs processed
         self.frames_sent = 0
         self.frames_received = 0
-        self._plant_steps = 0           # integrator steps done (realtime bookkeeping)
+        self._plant_steps = 0           # integrator steps done (lockstep bookkeeping)
+        self._t_plant = 0.0             # node time the plant has been integrated to (realtime)
         self._t_dev = 0.0               # node time for asynchronous frames
         self._t0 = 0.0
+        self._epoch_minus_mono = 0.0    # time.time() - time.monotonic(): frame timestamps -> node time
         self._t_loop0: float | None = None   # node time of the first SYNC (real time)
         self._stop = threading.Event()
         self.ready = threading.Event()
@@ -252,6 +254,7 @@ class PlantSimulator:
         """Run until stopped, the SYNC timeout, or the duration. Returns the summary."""
         wall0 = time.monotonic()
         self._t0 = wall0
+        self._epoch_minus_mono = time.time() - time.monotonic()
         last_sync_wall: float | None = None
         lockstep = self.mode == "lockstep"
         frozen = None
@@ -288,9 +291,15 @@ class PlantSimulator:
                     last_sync_wall = now
                 if not lockstep:
                     t = now - self._t0
-                    self._advance_to(t)
-                    self._t_dev = t
-                    truth = self._truth.read(self.sim) if self.devices.event_driven else None
+                    # the plant is integrated to each frame's arrival (a SYNC samples it
+                    # there); between frames only the device timers run, unless a device
+                    # samples on its own timer or the SYNCs have stopped. Integrating ahead
+                    # here would leave a SYNC that arrives meanwhile sampled late
+                    event_driven = self.devices.event_driven
+                    if event_driven or t - self._t_plant > 2.0 * self.substep_s:
+                        self._advance_to(t)
+                    self._t_dev = max(self._t_dev, t)
+                    truth = self._truth.read(self.sim) if event_driven else None
                     self._send(self.devices.poll(t, truth))
                 if self._done():
                     self.end_reason = "duration"
@@ -360,12 +369,12 @@ class PlantSimulator:
         fid = msg.arbitration_id
         data = bytes(msg.data)
         if fid == self.id_sync:
-            self._on_sync(data)
+            self._on_sync(data, self._arrival(msg) if self.mode == "realtime" else 0.0)
             return True
         if self.mode == "realtime":
-            t = time.monotonic() - self._t0
+            t = self._arrival(msg)
             self._advance_to(t)
-            self._t_dev = t
+            self._t_dev = max(self._t_dev, t)       # device timers never run backwards
         frames = self.devices.on_frame(fid, data, self._t_dev)
         if self.injector is not None and frames:
             frames = self.injector.filter_async(self._loop_time(self._t_dev), frames)
@@ -392,17 +401,30 @@ class PlantSimulator:
                 log.append((n, fid, data))
 
     # ------------------------------------------------------------------ SYNC
-    def _on_sync(self, data: bytes) -> None:
+    def _arrival(self, msg) -> float:
+        """Realtime: the node time a frame arrived (its receive timestamp: the kernel's on
+        SocketCAN and unixcan, the sender's on ``virtual``), not when this loop read it;
+        never before the time the plant has been integrated to, never after now."""
+        now = time.monotonic() - self._t0
+        ts = getattr(msg, "timestamp", 0.0)
+        if not ts:
+            return now
+        return min(max(ts - self._epoch_minus_mono - self._t0, self._t_plant), now)
+
+    def _on_sync(self, data: bytes, t_arrival: float) -> None:
         n = self.n_sync
         sim = self.sim
         if self.mode == "lockstep":
             t = n * self.substep_s
         else:
-            t = time.monotonic() - self._t0
+            t = t_arrival
             self._advance_to(t)
             if self._t_loop0 is None:
                 self._t_loop0 = t
-        self._t_dev = t
+        # the plant is sampled at the SYNC's arrival; the device timers, which a poll may
+        # have run a little later already, never run backwards
+        t_dev = max(self._t_dev, t) if self.mode == "realtime" else t
+        self._t_dev = t_dev
         # faults and the disturbance run on the loop's time: from its first SYNC (in real
         # time the plant starts before commissioning, which takes about a second)
         tl = self._loop_time(t)
@@ -411,7 +433,7 @@ class PlantSimulator:
         inj = self.injector
         if inj is not None:
             inj.before_sync(n, tl, devices)
-        res, counter = devices.on_sync(data, n, truth, t)
+        res, counter = devices.on_sync(data, n, truth, t_dev)
         self.n_sync = n + 1
         self._send(inj.on_sync(n, tl, res.frames, devices) if inj is not None else res.frames)
         d_acc, d_rate = self.scenario.disturbance(tl, n)
@@ -426,12 +448,13 @@ class PlantSimulator:
         return t - self._t_loop0 if self._t_loop0 is not None else t
 
     def _advance_to(self, t: float) -> None:
-        """Realtime: integrate in whole integrator steps up to node time ``t``."""
-        n = int((t - self._plant_steps * self.h) / self.h + 1e-9)
-        if n >= 1:
-            dt = n * self.h
-            self.sim.step(self.devices.advance(dt), dt)
-            self._plant_steps += n
+        """Realtime: integrate up to node time ``t`` exactly (whole integrator steps and
+        a shorter last one): a sensor samples when the SYNC arrives, not on the
+        integrator's grid (docs/model.md, "Real-time sampling")."""
+        dt = t - self._t_plant
+        if dt > 0.0:
+            self.sim.advance(self.devices.advance(dt), dt)
+            self._t_plant = t
 
     def _record(self, t: float, counter: int, truth: PlantTruth, d_acc, d_rate) -> None:
         i = self.truth.row()
@@ -476,7 +499,7 @@ class PlantSimulator:
         return {
             "mode": self.mode, "bus_profile": self.profile.name, "end_reason": self.end_reason,
             "syncs": self.n_sync,
-            "sim_time_s": self.n_sync * self.substep_s if self.mode == "lockstep" else self._plant_steps * self.h,
+            "sim_time_s": self.n_sync * self.substep_s if self.mode == "lockstep" else self._t_plant,
             "wall_s": wall_s, "frames_sent": self.frames_sent, "frames_received": self.frames_received,
             "bad_syncs": self.devices.bad_syncs, "valve_states": list(self.devices.valve_states),
             "emcy": len(self.devices.emcy_log()), "bus": self.bus.stats.as_dict(),

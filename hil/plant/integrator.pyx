@@ -174,7 +174,7 @@ cdef class CompiledPlant:
     """The compiled plant. Construct from PlantParams (hil.plant.params).
 
     step(currents, dt): advance by dt with the currents held; dt must be a multiple of
-    the integrator step. State is exposed as numpy views (q, qd, spool, pa, pb).
+    the integrator step. advance(currents, dt): any dt (a shorter last step). State is exposed as numpy views (q, qd, spool, pa, pb).
     """
     def __init__(self, params, bint actuators_on=True):
         cdef int i, j
@@ -312,6 +312,32 @@ cdef class CompiledPlant:
         with nogil:
             plant_rk4(&self.model, self.y, self.i_hold, self.h, n)
         self.t += n * self.h
+        for i in range(NY):
+            if not isfinite(self.y[i]):
+                raise FloatingPointError(f"plant state became non-finite at t={self.t:.6f} s")
+
+    def advance(self, currents, double dt):
+        """Advance by any dt > 0 with the valve currents held (ZOH): whole steps of h, then
+        one shorter step to land on t + dt exactly. The real-time simulator samples the
+        plant when a SYNC arrives, at a time no grid of h knows in advance; rounding that
+        time to the grid would put up to h of jitter on every sample (docs/model.md)."""
+        cdef int n
+        cdef int i
+        cdef double rest
+        if not dt > 0.0:
+            raise ValueError(f"dt={dt} must be positive")
+        n = <int>(dt / self.h * (1.0 + 1e-12))
+        rest = dt - n * self.h
+        if rest < 1e-9 * self.h:        # a whole number of steps (up to rounding)
+            rest = 0.0
+        for i in range(3):
+            self.i_hold[i] = currents[i]
+        with nogil:
+            if n > 0:
+                plant_rk4(&self.model, self.y, self.i_hold, self.h, n)
+            if rest > 0.0:
+                plant_rk4(&self.model, self.y, self.i_hold, rest, 1)
+        self.t += dt
         for i in range(NY):
             if not isfinite(self.y[i]):
                 raise FloatingPointError(f"plant state became non-finite at t={self.t:.6f} s")

@@ -129,3 +129,24 @@ def test_send_errors_carry_the_errno():
         assert exc.value.error_code in (errno.ENOENT, errno.ECONNREFUSED)
     finally:
         a.shutdown()
+
+
+def test_a_frames_timestamp_is_when_it_reached_the_socket_not_when_it_was_read():
+    """As on SocketCAN (SO_TIMESTAMPNS): the plant simulator samples the arm at a SYNC's
+    arrival, however late its Python loop reads the frame."""
+    import time
+
+    a, b = open_pair(names=("controller", "plant"))
+    try:
+        assert b.kernel_timestamps
+        t_send = time.time()
+        a.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+        time.sleep(0.05)
+        msg = b.recv(1.0)
+        t_read = time.time()
+        assert msg is not None and msg.arbitration_id == 0x080
+        assert t_send - 1e-3 <= msg.timestamp <= t_send + 0.02
+        assert t_read - msg.timestamp >= 0.045
+    finally:
+        a.shutdown()
+        b.shutdown()

@@ -219,6 +219,31 @@ def test_realtime_mode_integrates_against_the_wall_clock(bus_spec, controller_fa
     assert summary["sim_time_s"] > tr["t"][-1] + 0.2
 
 
+def test_realtime_samples_the_plant_when_each_sync_arrived(bus_spec, controller_factory, start_sim, cantools_db):
+    """A sensor samples when the SYNC reaches it, not when the simulator's loop gets round
+    to the frame nor on the integrator's 0.2 ms grid: the ground truth's times are the
+    SYNCs' send times (SYNC every 1.3 ms, off the grid), to a few microseconds."""
+    ctl = controller_factory(bus_spec)
+    sim = start_sim(bus_spec, mode="realtime", sync_timeout_s=0.3)
+    wait_boot_up(ctl, cantools_db)
+    enable(ctl)
+    period = 1.3e-3
+    sent = []
+    t0 = time.monotonic()
+    while len(sent) < 200:
+        sent.append(time.monotonic())
+        ctl.send("Sync", [len(sent) % 240 + 1])
+        delay = t0 + len(sent) * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    sim.join(10.0)
+    t = sim.ground_truth()["t"]
+    assert len(t) == len(sent)
+    err = np.abs((t - t[0]) - (np.array(sent) - sent[0]))
+    # (the grid would put a median 0.1 ms and up to 0.2 ms on these)
+    assert np.median(err) < 20e-6 and np.percentile(err, 90) < 60e-6, (np.median(err), err.max())
+
+
 @pytest.mark.vcan
 def test_out_of_process_on_socketcan(controller_factory, cantools_db, tmp_path):
     """Same code, separate process: ``hdfra-hil plant --bus socketcan:vcan0``."""

@@ -71,3 +71,37 @@ def test_step_rejects_a_non_multiple(params):
     plant = CompiledPlant(params)
     with pytest.raises(ValueError, match="multiple"):
         plant.step(np.zeros(3), 1.5e-4)
+
+
+def test_advance_by_a_multiple_is_step(params, rest_home):
+    currents = current_profile(rest_home.hold_current_a, 50)
+    a, b = CompiledPlant(params), CompiledPlant(params)
+    a.set_state(rest_home.y)
+    b.set_state(rest_home.y)
+    for k in range(50):
+        a.advance(currents[k], SUBSTEP)
+        b.step(currents[k], SUBSTEP)
+    assert np.array_equal(a.get_state(), b.get_state())
+
+
+def test_advance_lands_on_arbitrary_times_within_1e6_rad_of_the_reference(runs, params, rest_home):
+    """The real-time simulator integrates to each frame's arrival: every substep split at
+    an off-grid instant (0.37 ms, then 0.63 ms: a step of h = 0.2 ms and a shorter one in
+    each piece) stays on the reference trajectory as closely as whole steps do."""
+    _fixed, ref = runs
+    currents = current_profile(rest_home.hold_current_a, N)
+    plant = CompiledPlant(params)
+    plant.set_state(rest_home.y)
+    split = np.empty((N, 19))
+    for k in range(N):
+        plant.advance(currents[k], 0.37e-3)
+        plant.advance(currents[k], SUBSTEP - 0.37e-3)
+        split[k] = plant.get_state()
+    assert abs(plant.t - N * SUBSTEP) < 1e-9
+    assert np.max(np.abs(split[:, :3] - ref[:, :3])) < 1e-6
+
+
+def test_advance_rejects_a_non_positive_interval(params):
+    plant = CompiledPlant(params)
+    with pytest.raises(ValueError, match="positive"):
+        plant.advance(np.zeros(3), 0.0)

@@ -23,6 +23,11 @@ answers ACK (one byte 0x06). A struct can_frame is always 16 bytes, so neither c
 mistaken for a frame. A peer that restarts simply says HELLO again. Until the peer
 exists, frames sent to its path are lost and counted (like CAN frames nobody ACKs).
 
+Timestamps: ``Message.timestamp`` is the kernel's receive time (SO_TIMESTAMPNS, epoch
+seconds), as python-can's socketcan gives it: when the frame reached the socket, not
+when Python got round to reading it (the plant simulator samples its sensors at a SYNC's
+arrival; docs/hil.md "Real time"). Without the option: the time of the read.
+
 Errors: a full peer queue (EAGAIN) raises ``CanOperationError("Transmit buffer full")``
 with the errno, as python-can's socketcan does for ENOBUFS; a missing or dead peer
 (ENOENT, ECONNREFUSED) raises ``CanOperationError`` too. ``hdfra_rt.can.bus.CanBus``
@@ -35,6 +40,7 @@ import os
 import select
 import socket
 import stat
+import struct
 import tempfile
 import time
 from typing import Any
@@ -45,10 +51,24 @@ from can.typechecking import CanFilters
 
 from ..canframe import CAN_EFF_FLAG, FRAME, FRAME_SIZE, pack_frame, unpack_frame  # noqa: F401 (re-exported)
 
+#: linux/asm-generic/socket.h (SCM_TIMESTAMPNS is the same number); not in Python's socket
+SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("@qq")
+_ANC_SIZE = socket.CMSG_SPACE(_TIMESPEC.size)
+
 HELLO = b""
 ACK = b"\x06"
 #: the longest AF_UNIX path (sun_path is 108 bytes with its terminating NUL)
 MAX_PATH = 107
+
+
+def _receive_time(ancillary) -> float:
+    """The kernel's receive timestamp in a recvmsg's ancillary data (epoch s), else now."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
+            sec, nsec = _TIMESPEC.unpack_from(data)
+            return sec + nsec * 1e-9
+    return time.time()
 
 
 def make_bus_dir(prefix: str = "hdfra-unixcan-") -> str:
@@ -124,6 +144,11 @@ class UnixCanBus(BusABC):
             _remove_stale(self.local_address)
             self.socket.bind(self.local_address)
             self._inode = os.stat(self.local_address).st_ino
+            try:
+                self.socket.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+                self.kernel_timestamps = True
+            except OSError:
+                self.kernel_timestamps = False
         except OSError as exc:
             self.socket.close()
             raise CanInitializationError(f"unixcan: cannot bind {self.local_address}: {exc}") from exc
@@ -202,7 +227,7 @@ class UnixCanBus(BusABC):
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             try:
-                data = self.socket.recv(FRAME_SIZE + 1, socket.MSG_DONTWAIT)
+                data, anc, _flags, _addr = self.socket.recvmsg(FRAME_SIZE + 1, _ANC_SIZE, socket.MSG_DONTWAIT)
             except BlockingIOError:
                 left = None if deadline is None else deadline - time.monotonic()
                 if left is not None and left <= 0:
@@ -217,7 +242,7 @@ class UnixCanBus(BusABC):
             except OSError as exc:
                 raise CanOperationError(f"unixcan: receive failed: {exc.strerror}", exc.errno) from exc
             if len(data) == FRAME_SIZE:
-                return unpack_frame(data, time.time(), self.channel), False
+                return unpack_frame(data, _receive_time(anc), self.channel), False
             self._on_control(data)
 
     def send(self, msg: Message, timeout: float | None = None) -> None:
