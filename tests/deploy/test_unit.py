@@ -94,11 +94,11 @@ def venv(tmp_path_factory):
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True, timeout=300)
     subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall",
                     str(wheel)], check=True, env=env, cwd=tmp, timeout=600)
-    return venv, env
+    return venv, env, wheel
 
 
 def test_the_wheel_installs_a_working_hdfra_rt_into_a_fresh_venv(venv, tmp_path):
-    venv_dir, env = venv
+    venv_dir, env, _wheel = venv
     where = subprocess.run([str(venv_dir / "bin" / "python"), "-c",
                             "import hdfra_rt, hdfra_rt.rt.loop as l, scipy; print(hdfra_rt.__file__); print(l.__file__)"],
                            check=True, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
@@ -122,11 +122,39 @@ def test_the_wheel_installs_a_working_hdfra_rt_into_a_fresh_venv(venv, tmp_path)
     assert report.returncode == 0 and "complete" in report.stdout, report.stderr
 
 
+def test_the_wheel_carries_every_data_file_the_packages_load(venv):
+    """Every file of the packaged folders that is not code (EDS, DBC, TOML, headers) is in the
+    wheel: `pip install .` then `hdfra-hil table5` must find the devices' EDS files."""
+    import zipfile
+
+    _venv_dir, _env, wheel = venv
+    tracked = subprocess.run(["git", "-C", str(ROOT), "ls-files", "hdfra_rt", "hil", "firmware_model", "can_dbc"],
+                             check=True, capture_output=True, text=True, timeout=60).stdout.split()
+    data = {f for f in tracked if not f.endswith((".py", ".c"))}
+    assert any(f.endswith(".eds") for f in data) and any(f.endswith(".dbc") for f in data)
+    with zipfile.ZipFile(wheel) as z:
+        names = set(z.namelist())
+    assert sorted(data - names) == []
+
+
+def test_the_installed_wheel_runs_a_hil_case_on_the_standard_profile(venv, tmp_path):
+    """The README's main job from the installed copy: a cia device set (EDS files) on a HIL case."""
+    venv_dir, env, _wheel = venv
+    code = ("import hil, firmware_model; from hil.harness import run_case; "
+            "r = run_case('cc', 'paper-nominal', transport='virtual', mode='lockstep', duration_s=1.1); "
+            "print(firmware_model.__file__); print(r.summary['bus_profile'], r.summary['metrics']['rmse_rad'])")
+    run = subprocess.run([str(venv_dir / "bin" / "python"), "-c", code], capture_output=True, text=True, env=env,
+                         cwd=tmp_path, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    where, result = run.stdout.split("\n")[:2]
+    assert where.startswith(str(venv_dir)) and result.startswith("cia"), run.stdout
+
+
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
 def test_systemd_analyze_verifies_the_unit(venv, tmp_path):
     """The unit as shipped, with its two executables pointed at this machine's copies
     (the venv above, the tree's can0-setup): systemd finds nothing to complain about."""
-    venv_dir, _env = venv
+    venv_dir, _env, _wheel = venv
     text = UNIT.read_text().replace(VENV_IN_UNIT, str(venv_dir)).replace(
         "/usr/local/lib/hdfra/can0-setup", str(ROOT / "deploy" / "can0-setup"))
     unit = tmp_path / "hdfra-rt.service"
