@@ -46,6 +46,9 @@ import numpy as np
 from .devices import DeviceConfigs, DeviceSet, PlantTruth
 
 MODES = ("lockstep", "realtime")
+#: a frame timestamp further back than this is taken for another clock (some adapters stamp
+#: frames with their own timebase), not for a frame that waited this long
+ARRIVAL_WINDOW_S = 0.05
 
 
 class NominalScenario:
@@ -409,7 +412,10 @@ class PlantSimulator:
         ts = getattr(msg, "timestamp", 0.0)
         if not ts:
             return now
-        return min(max(ts - self._epoch_minus_mono - self._t0, self._t_plant), now)
+        t = ts - self._epoch_minus_mono - self._t0
+        if not now - ARRIVAL_WINDOW_S <= t <= now + 1e-3:
+            return now          # not the host's clock (an adapter's own timebase): the read time
+        return min(max(t, self._t_plant), now)
 
     def _on_sync(self, data: bytes, t_arrival: float) -> None:
         n = self.n_sync

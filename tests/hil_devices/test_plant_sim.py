@@ -312,3 +312,30 @@ def test_frames_sent_before_power_up_are_not_answered_after_it():
         sim.stop()
         sim.join(10)
         ctl.shutdown()
+
+
+def test_a_frame_stamped_by_another_clock_is_taken_at_its_read_time():
+    """Some adapters stamp frames with their own timebase: a timestamp that is not the
+    host's clock (or is older than the arrival window) must not freeze the plant."""
+    import types
+    import uuid
+
+    from hil.plant_sim import ARRIVAL_WINDOW_S, PlantSimulator
+    from hil.scenarios import get_scenario
+
+    sim = PlantSimulator(f"virtual:clock-{uuid.uuid4().hex[:6]}", scenario=get_scenario("paper-nominal"),
+                         mode="realtime", record_frames=False)
+    try:
+        sim._t0 = time.monotonic() - 2.0                  # node time 2 s
+        sim._epoch_minus_mono = time.time() - time.monotonic()
+        sim._t_plant = 1.5
+        at = lambda ts: sim._arrival(types.SimpleNamespace(timestamp=ts))
+        assert abs(at(time.time() - 0.010) - 1.990) < 2e-3          # the host's clock: its arrival
+        assert abs(at(time.time() - 0.6) - 2.0) < 2e-3              # older than the window: read time
+        assert abs(at(12.345) - 2.0) < 2e-3                         # an adapter's own clock: read time
+        assert abs(at(0.0) - 2.0) < 2e-3                            # no timestamp: read time
+        sim._t_plant = 1.995
+        assert abs(at(time.time() - 0.010) - 1.995) < 1e-9          # never before the plant's time
+        assert ARRIVAL_WINDOW_S < 0.6
+    finally:
+        sim.close()
