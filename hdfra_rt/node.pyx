@@ -528,6 +528,12 @@ cdef class ControllerNode:
         """Real time: SYNC, this SYNC's process data (up to answer_timeout_s), then
         whatever else has arrived. No GIL on the raw path."""
         cdef uint64_t none = 0
+        # what is already queued answers earlier SYNCs (late answers): take it before this
+        # SYNC goes out, so that it cannot stand in for this SYNC's answers below. Counted
+        # in the wait, a late frame satisfied its id, the wait ended before that id's
+        # fresh answer, and the controller ran one substep behind on it, substep after
+        # substep (each answer arriving after the wait stood in for the next one)
+        self._drain_io(NULL, 0, &none)
         self._send_sync()
         # the devices answer a SYNC within a few hundred microseconds: wait for this
         # SYNC's process data up to answer_timeout_s, then go on with what arrived

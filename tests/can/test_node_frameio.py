@@ -285,3 +285,43 @@ def test_the_controller_steps_through_substeps_an_overrun_skipped(pair):
     # machine that cannot keep up must not spend ever longer catching up)
     node.io_and_step(7, 3, 37 * h)                             # 30 skipped
     assert node.bus_stats()["catchup_substeps"] == 3 + 10
+
+
+def test_a_late_answer_does_not_stand_in_for_the_next_syncs_answer(pair):
+    """An answer that missed its substep's wait is still queued when the next SYNC goes
+    out. It must not count as the new SYNC's answer: the wait would then end before that
+    frame's fresh answer arrived, and the controller would run one substep behind on it,
+    substep after substep (each late answer standing in for the next)."""
+    import threading
+
+    bus, dev, codec = pair
+    node = make_node(bus, codec)
+    node.open_io()
+    node.answer_timeout_s = 0.5                   # room for a slow machine: the wait ends on the answers
+    schedule = PROFILE.schedule(CFG.major_period_s, CFG.substeps)
+    due = schedule.due(0, trigger="sync")
+    late = pressure_frame(1.0e6)                  # PressureJ1, answering an earlier SYNC
+    assert PROFILE.db.get_message_by_frame_id(late.arbitration_id).name in due
+    others = []
+    for name in due:
+        msg = PROFILE.db.get_message_by_name(name)
+        if msg.frame_id != late.arbitration_id:
+            data = Codec(PROFILE, node=msg.senders[0]).encode(name, {s.name: 0 for s in msg.signals})
+            others.append(can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False))
+    dev.send(late)
+    time.sleep(0.01)
+
+    def devices():                                # on the SYNC: the others at once, PressureJ1 20 ms later
+        while (m := dev.recv(2.0)) is not None and m.arbitration_id != codec.sync_id:
+            pass
+        for m in others:
+            dev.send(m)
+        time.sleep(0.02)
+        dev.send(pressure_frame(2.0e6))
+
+    answering = threading.Thread(target=devices)
+    answering.start()
+    node.io_and_step(0, 0, 0.0)
+    answering.join(5.0)
+    assert node._meas_dict()["p_a_pa"][0] == pytest.approx(2.0e6)   # this SYNC's answer, waited for
+    assert node.frames_received == len(due) + 1                       # the late one was taken too
