@@ -645,15 +645,21 @@ cdef class ControllerNode:
         A gap of more than MAX_CATCHUP substeps moves the clock without stepping."""
         cdef long behind = self.k - self.ctrl.k_sub
         cdef int status = 0
+        cdef uint32_t fresh = self.meas.fresh_mask
         if behind <= 0:
             return 0
         if behind > MAX_CATCHUP:
             self.ctrl.k_sub = self.k - MAX_CATCHUP
             behind = MAX_CATCHUP
         self.catchup_substeps += behind
+        # no sample was taken in a skipped substep: the observers predict only. Stepped as
+        # fresh, this substep's sample was fed to them once per skipped substep, as if the
+        # arm had stood still there and jumped: one 3 ms stall put 8 mrad on joints 2-3
+        self.meas.fresh_mask = 0
         while behind > 0:
             status |= self.ctrl.substep(&self.meas, &self.cmd)
             behind -= 1
+        self.meas.fresh_mask = fresh
         return status
 
     cdef void _send_loop_frames(self) noexcept nogil:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 
 import can
+import numpy as np
 import pytest
 
 pytest.importorskip("hdfra_rt.can.frameio", reason="compiled frame I/O not built")
@@ -325,3 +326,46 @@ def test_a_late_answer_does_not_stand_in_for_the_next_syncs_answer(pair):
     answering.join(5.0)
     assert node._meas_dict()["p_a_pa"][0] == pytest.approx(2.0e6)   # this SYNC's answer, waited for
     assert node.frames_received == len(due) + 1                       # the late one was taken too
+
+
+def test_the_substeps_an_overrun_skipped_are_stepped_without_a_sample():
+    """No SYNC went out in a skipped substep, so no sample was taken there: the catch-up
+    steps predict only, exactly as substeps whose answers were all lost. Fed this
+    substep's sample once per skipped substep, the observers saw the arm stand still and
+    jump."""
+    from hdfra_rt.reference import paper_reference_table
+
+    h = CFG.substep_s
+    frames = _every_measurement_frame()
+    currents = {}
+    for run in ("overrun", "answers lost"):
+        a, dev = open_pair(names=("controller", "device"))
+        codec = ControllerCodec(PROFILE, bus=CFG.bus)
+        bus = CanBus(a, "unixcan:test", "unixcan", "test", rx_ids=codec.rx_ids)
+        try:
+            ctrl = make_controller("cc", CFG)
+            ctrl.set_reference(paper_reference_table(None, 1.0, h), h)
+            node = ControllerNode(bus, ctrl, PROFILE.schedule(CFG.major_period_s, CFG.substeps), codec)
+            node.open_io()
+            node.answer_timeout_s = 0.0
+
+            def substep(k, with_frames):
+                if with_frames:
+                    for m in frames:
+                        dev.send(m)
+                    time.sleep(0.01)
+                node.io_and_step(k, 0, k * h)
+
+            substep(0, True)
+            substep(1, True)
+            if run == "answers lost":
+                for k in (2, 3, 4):
+                    substep(k, False)
+            substep(5, True)                      # "overrun": 2, 3 and 4 skipped, caught up here
+            assert node.progress_fields()["active"]
+            currents[run] = np.array(node.command_currents)
+            assert node.bus_stats()["catchup_substeps"] == (3 if run == "overrun" else 0)
+        finally:
+            bus.shutdown()
+            dev.shutdown()
+    assert np.array_equal(currents["overrun"], currents["answers lost"]), currents
