@@ -638,7 +638,7 @@ cdef class ControllerNode:
         return status
 
     cdef int _catch_up(self) noexcept nogil:
-        """The substeps an overrun skipped, stepped on the measurement at hand (a few
+        """The substeps an overrun skipped, stepped without a sample (predict only; a few
         microseconds each): the controller counts its time in substeps, and its reference,
         TD, observers and major cycle must stay on the bus's clock. Without it every
         skipped period put the reference one substep further behind the arm, for good.
