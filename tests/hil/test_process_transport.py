@@ -21,7 +21,8 @@ from hil.harness import run_case  # noqa: E402
 from hil.transports.process import PlantProcess, plant_command, process_bus  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+# faulthandler: a run that hangs dumps its stacks on SIGABRT (see _Run.finish)
+ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), "PYTHONFAULTHANDLER": "1"}
 
 
 def _alive(pid: int) -> bool:
@@ -157,6 +158,17 @@ class _Run:
     def finish(self, timeout=None) -> int:
         try:
             return self.proc.wait(self.stop_timeout_s if timeout is None else timeout)
+        except subprocess.TimeoutExpired:
+            # a stop that hangs: the controller's Python stacks (faulthandler, on SIGABRT)
+            # and its last output say where
+            self.proc.send_signal(signal.SIGABRT)
+            try:
+                self.proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                pass
+            time.sleep(0.5)
+            raise AssertionError(f"the controller did not stop within {self.stop_timeout_s} s:\n"
+                                 + self.stderr[-6000:]) from None
         finally:
             if self.proc.poll() is None:
                 self.proc.kill()
