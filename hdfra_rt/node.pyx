@@ -528,10 +528,12 @@ cdef class ControllerNode:
         """Real time: SYNC, this SYNC's process data (up to answer_timeout_s), then
         whatever else has arrived. No GIL on the raw path."""
         cdef uint64_t none = 0
-        # KNOWN DEFECT (issue 15, tests/can/test_node_frameio.py, xfail): what is already
-        # queued here answers earlier SYNCs, yet counts in the wait below as this SYNC's
-        # answer. Taking it before the SYNC fixed that, but the two-process SIGINT stop
-        # test then hung twice in CI (not understood yet): reverted until it is
+        # what is already queued answers earlier SYNCs (late answers): take it before this
+        # SYNC goes out, so that it cannot stand in for this SYNC's answers below. Counted
+        # in the wait, a late frame satisfied its id, the wait ended before that id's
+        # fresh answer, and the controller ran one substep behind on it, substep after
+        # substep (each answer arriving after the wait stood in for the next one)
+        self._drain_io(NULL, 0, &none)
         self._send_sync()
         # the devices answer a SYNC within a few hundred microseconds: wait for this
         # SYNC's process data up to answer_timeout_s, then go on with what arrived
@@ -636,25 +638,28 @@ cdef class ControllerNode:
         return status
 
     cdef int _catch_up(self) noexcept nogil:
-        """The substeps an overrun skipped, stepped on the measurement at hand (a few
+        """The substeps an overrun skipped, stepped without a sample (predict only; a few
         microseconds each): the controller counts its time in substeps, and its reference,
         TD, observers and major cycle must stay on the bus's clock. Without it every
         skipped period put the reference one substep further behind the arm, for good.
         A gap of more than MAX_CATCHUP substeps moves the clock without stepping."""
         cdef long behind = self.k - self.ctrl.k_sub
         cdef int status = 0
+        cdef uint32_t fresh = self.meas.fresh_mask
         if behind <= 0:
             return 0
         if behind > MAX_CATCHUP:
             self.ctrl.k_sub = self.k - MAX_CATCHUP
             behind = MAX_CATCHUP
         self.catchup_substeps += behind
-        # KNOWN DEFECT (issue 15, xfail test): the skipped substeps see this substep's fresh
-        # sample; stepping them without one (fresh_mask 0) is the fix, reverted with the
-        # one in _rt_io while the SIGINT stop hang in CI is not understood
+        # no sample was taken in a skipped substep: the observers predict only. Stepped as
+        # fresh, this substep's sample was fed to them once per skipped substep, as if the
+        # arm had stood still there and jumped: one 3 ms stall put 8 mrad on joints 2-3
+        self.meas.fresh_mask = 0
         while behind > 0:
             status |= self.ctrl.substep(&self.meas, &self.cmd)
             behind -= 1
+        self.meas.fresh_mask = fresh
         return status
 
     cdef void _send_loop_frames(self) noexcept nogil:

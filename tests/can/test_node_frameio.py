@@ -288,7 +288,6 @@ def test_the_controller_steps_through_substeps_an_overrun_skipped(pair):
     assert node.bus_stats()["catchup_substeps"] == 3 + 10
 
 
-@pytest.mark.xfail(reason="known defect, fix reverted: the two-process SIGINT stop test hung in CI with it (issue 15, docs/hil.md)", strict=True)
 def test_a_late_answer_does_not_stand_in_for_the_next_syncs_answer(pair):
     """An answer that missed its substep's wait is still queued when the next SYNC goes
     out. It must not count as the new SYNC's answer: the wait would then end before that
@@ -329,7 +328,6 @@ def test_a_late_answer_does_not_stand_in_for_the_next_syncs_answer(pair):
     assert node.frames_received == len(due) + 1                       # the late one was taken too
 
 
-@pytest.mark.xfail(reason="known defect, fix reverted: the two-process SIGINT stop test hung in CI with it (issue 15, docs/hil.md)", strict=True)
 def test_the_substeps_an_overrun_skipped_are_stepped_without_a_sample():
     """No SYNC went out in a skipped substep, so no sample was taken there: the catch-up
     steps predict only, exactly as substeps whose answers were all lost. Fed this
