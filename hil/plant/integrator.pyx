@@ -312,6 +312,11 @@ cdef class CompiledPlant:
         with nogil:
             plant_rk4(&self.model, self.y, self.i_hold, self.h, n)
         self.t += n * self.h
+        self._check_finite()
+
+    def _check_finite(self):
+        """After integrating: a non-finite state is an error, with the time it happened."""
+        cdef int i
         for i in range(NY):
             if not isfinite(self.y[i]):
                 raise FloatingPointError(f"plant state became non-finite at t={self.t:.6f} s")
@@ -338,9 +343,7 @@ cdef class CompiledPlant:
             if rest > 0.0:
                 plant_rk4(&self.model, self.y, self.i_hold, rest, 1)
         self.t += dt
-        for i in range(NY):
-            if not isfinite(self.y[i]):
-                raise FloatingPointError(f"plant state became non-finite at t={self.t:.6f} s")
+        self._check_finite()
 
     def run_profile(self, double[:, ::1] currents, double dt, double[:, ::1] out_q):
         """Advance len(currents) substeps of dt, recording q after each (benchmarks)."""
