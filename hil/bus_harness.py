@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import tempfile
+import threading
 import time
 import uuid
 
@@ -303,17 +305,34 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_run
     sched = RtSchedule(major_period_ns=int(round(ctrl_cfg.major_period_s * 1e9)), substeps=ctrl_cfg.substeps)
     settings = RtSettings(priority=rt_priority) if rt_priority else RtSettings()
     clock = rtloop.SimClock() if mode == "lockstep" else None
+    # Ctrl-C / SIGTERM during the loop: the loop's own C handler (a flag checked every cycle
+    # and waking its sleep), in the main thread only (a campaign worker thread must not take
+    # its process's signals). Left to Python, a signal waited for Python bytecode in the main
+    # thread, which the compiled substeps may never run: a SIGINT stop hung in CI that way.
     rt = Runtime(sched, lambda _s: rtloop.PyWorkerAdapter(node), settings=settings, timing_log=path,
-                 max_cycles=n, progress=False, clock=clock, install_signals=False)
+                 max_cycles=n, progress=False, clock=clock,
+                 install_signals=threading.current_thread() is threading.main_thread())
     if on_runtime is not None:
         on_runtime(rt)                  # e.g. the plant process's watcher may stop it
     result = rt.run()
+    if result.stop_reason == "signal":
+        _raise_for_signal(result.signal)
     if result.stop_reason != "done":
         raise UserError(f"the controller loop stopped early: {result.stop_reason}")
     _header, _records, figures = load_and_analyze(path)
     figures["log"] = path
     figures["clock"] = "simulated" if mode == "lockstep" else "monotonic"
     return figures
+
+
+def _raise_for_signal(name: str | None) -> None:
+    """The loop stopped on a signal (safe state already commanded, log closed): leave the
+    run the way Python's own handlers would, so every ``finally`` above (plant process
+    stopped, files) runs and the exit code is the shell's: 130 for SIGINT, 143 for SIGTERM."""
+    if name == "SIGINT":
+        raise KeyboardInterrupt
+    signo = getattr(signal, name or "SIGTERM", signal.SIGTERM)
+    raise SystemExit(128 + int(signo))
 
 
 def substeps_of_syncs(t: np.ndarray, counter: np.ndarray, h: float, wrap: int = 240) -> np.ndarray:

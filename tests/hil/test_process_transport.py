@@ -180,15 +180,10 @@ class _Run:
         return "".join(self.err)
 
 
-# KNOWN DEFECT: in three CI runs on 2026-12-23 the SIGINT stop hung (the controller's loop no
-# longer advanced after the signal; faulthandler stacks in those logs); 34 stops on the dev
-# machine did not reproduce it. The HIL runtime leaves signals to Python (install_signals=False),
-# so the nogil loop sees a SIGINT only through Python code in a substep. Not strict: it passes
-# on most machines. See docs/hil.md "Real time".
-_SIGINT_HANG = pytest.mark.xfail(reason="SIGINT stop hung in CI (known defect, docs/hil.md)", strict=False)
-
-
-@pytest.mark.parametrize("signo, code", [pytest.param(signal.SIGINT, 130, marks=_SIGINT_HANG), (signal.SIGTERM, 143)])
+# SIGINT hung in three CI runs (2026-12-23) while the HIL loop left signals to Python: the
+# compiled substeps run no bytecode, so the handler waited for the run's end. The loop now
+# takes them itself (tests/hil/test_hil_loop_signals.py pins that down without processes).
+@pytest.mark.parametrize("signo, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_to_the_controller_stops_both_processes_cleanly(signo, code, run_cls=_Run):
     run = run_cls()
     run.proc.send_signal(signo)
