@@ -118,6 +118,8 @@ FIELDS = [
     V("fhs.lambda2", (15.0, 7.0, 7.0), 3, "1/s", "reaching gain per actuator"),
     P("fhs.epsilon2", 0.1, "1", "surface boundary layer"),
     Field("fhs.use_observer_state", "bool", False, "", "ISMC on the SMO's torque estimate (else the measurement)"),
+    B("fhs.predict_sample_age", False, "the torque the ISMC closes on is predicted over its pressure sample's age "
+      "(x' = -A x + C u + known + d1; the pressures come every other substep): off, see docs/control.md"),
     F("fhs.velocity_feedforward_weight", 1.0, "1", "B gamma' term: 1 = TD velocity, 0 = estimate", lo=0.0, hi=1.0),
     S("fhs.torque_unit", "per_unit", TORQUE_UNITS, "unit of the FHS state: per unit of the stall torque, or N m"),
     B("fhs.disturbance_feedforward", True, "the SMO's d1 estimate is fed forward in the ISMC law (eq. 64)"),

@@ -11,7 +11,7 @@ One interface for all three (the `Controller` base class):
 The hot path (`substep`) is `noexcept nogil`, touches no Python object and returns a
 status bit set (CtrlStatus). Equations and design choices: docs/control.md.
 """
-from libc.math cimport fabs, sqrt, exp, isfinite, floor, copysign, INFINITY
+from libc.math cimport fabs, sqrt, exp, expm1, isfinite, floor, copysign, INFINITY
 from libc.string cimport memset, memcpy
 import numpy as np
 cimport numpy as cnp
@@ -347,6 +347,7 @@ cdef class CompositeController(Controller):
     cdef int i_count[3]
     cdef bint have_press
     cdef bint use_smo_state
+    cdef bint predict_age
     cdef int law_kind              # 0: AFTSM-ADRC (CC), 1: NLSEF (conventional ADRC)
     cdef bint eso_torque_frame     # disturbance estimated in torque units (CC) or accelerations
     cdef NLSEFParams nlp
@@ -443,6 +444,7 @@ cdef class CompositeController(Controller):
         self.ismp.integral = 1 if v["fhs.integral"] else 0
         self.vel_ref_weight = v["fhs.velocity_feedforward_weight"]
         self.use_smo_state = v["fhs.use_observer_state"]
+        self.predict_age = v["fhs.predict_sample_age"]
         self.dh_ff = v["fhs.disturbance_feedforward"]
         eq15_c = build_nominal(cfg)["eq15_c"]
         for j in range(3):
@@ -815,7 +817,7 @@ cdef class CompositeController(Controller):
     # ---------------------------------------------------------------- FHS (fast)
     cdef int _fhs_step(self, const Measurement* m, Command* out) noexcept nogil:
         cdef int j, status = CTRL_OK
-        cdef double scale, dt, dte, vel, x_now, xref, xref_dot, known, hold, i_avg, a, dh
+        cdef double scale, dt, dte, vel, x_now, xref, xref_dot, known, hold, i_avg, a, dh, age, g, c_in
         cdef double dv[3]
         cdef double dacc[3]
         cdef HydCoeffs hc
@@ -857,8 +859,17 @@ cdef class CompositeController(Controller):
                 smo_step(&self.smop, &self.smo[j], hc.torque_nm / scale, i_avg, known)
                 self.i_sum[j] = 0.0
                 self.i_count[j] = 0
-            # torque now: the observer's estimate, predicted over the sample's age
+            # torque now: the observer's estimate or the measurement, both of the last
+            # pressure sample; optionally predicted over its age (on the shipped schedules
+            # every other substep's is 1 ms old, and A is ~1/ms). Predicted, the torque
+            # loop tracks 6x closer, but the arm does worse (docs/control.md): off
             x_now = self.smo[j].xh if self.use_smo_state else hc.torque_nm / scale
+            if self.predict_age and self.i_count[j] > 0:
+                age = h * self.i_count[j]
+                i_avg = self.i_sum[j] / self.i_count[j]
+                c_in = hc.C_pos / scale if i_avg >= 0.0 else hc.C_neg / scale
+                g = age if hc.A == 0.0 else -expm1(-hc.A * age) / hc.A
+                x_now = exp(-hc.A * age) * x_now + g * (c_in * i_avg + known + self.smo[j].dh)
             xref = (self.tau_ref[j] + self.tau_ref_dot[j] * dt + self.diag.torque_sfs_nm[j]) / scale
             xref_dot = self.tau_ref_dot[j] / scale
             dh = self.smo[j].dh if self.dh_ff else 0.0

@@ -597,6 +597,7 @@ class PyCompositeController(PyController):
                            -self.i_max, self.i_max, integral=v["fhs.integral"]) for j in range(3)]
         self.vel_ref_weight = float(v["fhs.velocity_feedforward_weight"])
         self.use_smo_state = bool(v["fhs.use_observer_state"])
+        self.predict_age = bool(v["fhs.predict_sample_age"])
         self.dh_ff = bool(v["fhs.disturbance_feedforward"])
         per_unit = v["fhs.torque_unit"] == "per_unit"
         self.scale = [self.nom.act[j].torque_scale_nm if per_unit else 1.0 for j in range(3)]
@@ -960,6 +961,12 @@ class PyCompositeController(PyController):
                 self.i_sum[j] = 0.0
                 self.i_count[j] = 0
             x_now = smo.xh if self.use_smo_state else torque / scale
+            if self.predict_age and self.i_count[j] > 0:       # the sample's age (see controllers.pyx)
+                age = h * self.i_count[j]
+                i_avg = self.i_sum[j] / self.i_count[j]
+                c_in = C_pos / scale if i_avg >= 0.0 else C_neg / scale
+                g = age if A == 0.0 else -math.expm1(-A * age) / A
+                x_now = math.exp(-A * age) * x_now + g * (c_in * i_avg + known + smo.dh)
             xref = (self.tau_ref[j] + self.tau_ref_dot[j] * dt + d.torque_sfs_nm[j]) / scale
             xref_dot = self.tau_ref_dot[j] / scale
             dh = smo.dh if self.dh_ff else 0.0

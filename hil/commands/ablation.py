@@ -53,6 +53,8 @@ ROWS = (
         {"fhs.disturbance_feedforward": False}),
     Row("ismc_on_smo_state", "ISMC on the measured torque (ours)", "the SMO's torque estimate instead",
         {"fhs.use_observer_state": True}),
+    Row("ismc_torque_predicted", "ISMC on the torque sample as it is (1 ms old every other substep)",
+        "predicted over its age by the SMO's model (fhs.predict_sample_age)", {"fhs.predict_sample_age": True}),
     Row("td_paper", "TD with the analytic v', v'' (ours)", "paper's form: eq. 35 on the reference position alone",
         {"td.form": "paper"}),
     Row("ismc_integral_off", "ISMC integral (paper, eq. 62)", "off: s1 = e1", {"fhs.integral": False}),

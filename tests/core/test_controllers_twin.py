@@ -148,6 +148,11 @@ CASES = {
     "cc-measured-torque-all-joints": ("cc", {"beso.measured_torque_weight": [1.0, 1.0, 0.5]}, {}),
     "cc-reference-torque": ("cc", {"beso.measured_torque_weight": [0.0, 0.0, 0.0]}, {}),
     "cc-encoders-every-substep": ("cc", {}, {"encoder_every": 1, "encoder_phase": 0}),
+    # the torque sample predicted over its age (pressures every other substep, and every
+    # third: ages of one and two substeps), on the measurement and on the SMO's estimate
+    "cc-torque-predicted": ("cc", {"fhs.predict_sample_age": True}, {}),
+    "cc-torque-predicted-smo-state": ("cc", {"fhs.predict_sample_age": True, "fhs.use_observer_state": True},
+                                      {"pressure_every": 3}),
     "cc-encoder-missing": ("cc", {}, {"encoder_every": 30}),
     "adrc": ("adrc", {}, {}),
     "adrc-encoder-missing": ("adrc", {}, {"encoder_every": 30}),
