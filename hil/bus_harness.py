@@ -129,14 +129,14 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
     # it also hears the E-stop id where the profile has one (an external E-stop button
     # shares the safety id)
     extra = () if codec.estop_id is None else (codec.estop_id,)
-    bus = open_bus(spec, rx_ids=tuple(codec.rx_ids) + extra, capture=capture)
     node_box: list = []
     injector = None
-    if faults:
+    if faults:                  # (before the bus opens: a bad fault is an error, not a half-open bus)
         from .faults import FaultInjector
 
         injector = FaultInjector(faults, scenario.seed, profile=profile, substep_s=h, major_substeps=ctrl_cfg.substeps,
                                  on_kill_controller=lambda: node_box and node_box[0].kill())
+    bus = open_bus(spec, rx_ids=tuple(codec.rx_ids) + extra, capture=capture)
     # the plant: a thread here (virtual) or a process of its own (socketcan, process)
     if transport == "virtual":
         # lockstep: the plant stops after the last SYNC; realtime: it runs until stopped
@@ -372,6 +372,11 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
         idx = np.nonzero((k_all >= 1) & (k_all < rec.n))[0]
         k_of = k_all[idx]
     t = k_of * h
+    jitter = offsets = None
+    if mode != "lockstep":
+        jitter = sample_jitter_us(t_all[idx], k_of, h)
+        off = t_all[idx] - k_of * h
+        offsets = (k_of.copy(), off - np.median(off)) if off.size else None
     gamma = q[idx, :3]
     modal = q[idx, 3:5]
     k_of = np.clip(k_of, 0, table.shape[0] - 1)
@@ -392,4 +397,20 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
     res.summary["bus"] = bus_stats
     if timing is not None:
         res.summary["timing"] = timing
+    if jitter is not None:
+        res.summary["sampling"] = {"jitter_us": jitter}
+    res.sync_offsets = offsets
     return res
+
+
+def sample_jitter_us(t: np.ndarray, k: np.ndarray, h: float) -> dict | None:
+    """Real time: how far each SYNC's sample (the plant's receive time) lies from the
+    substep grid, after the grid's own offset (the median) is taken out: the timing
+    quality the tracking sees (docs/hil.md, "Sampling jitter"). None for < 10 samples."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 10:
+        return None
+    off = t - np.asarray(k, dtype=float) * h
+    dev = np.abs(off - np.median(off)) * 1e6
+    return {"n": int(t.size), "std": float(np.std(off) * 1e6), "p50": float(np.percentile(dev, 50)),
+            "p99": float(np.percentile(dev, 99)), "max": float(dev.max())}

@@ -128,6 +128,8 @@ class RunResult:
     modal: np.ndarray
     d_acc: np.ndarray
     status: np.ndarray | None = None      # controller status bits per substep (direct transport)
+    # real time: (substep k, offset of its SYNC's sample from the grid, s) per plant sample
+    sync_offsets: tuple | None = None
 
 
 FRAME_BITS = {
@@ -181,9 +183,11 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
     models' per-substep work in C), "python" steps the DeviceSet objects, "auto" takes the
     compiled loop unless it cannot run the case (another plant class, a device-level
     fault): then the Python path, and the summary's ``engine.fallback_reason`` says why.
-    ``faults``: ``drop`` (loss of device TPDOs, hil.transports.loss) and the device-level
-    kinds of hil.faults (Python path only); the others need a bus transport."""
+    ``faults``: ``drop`` (loss of device TPDOs, hil.transports.loss), the device-level
+    kinds of hil.faults and ``sync-jitter`` (Python path only); the others need a bus
+    transport."""
     from .devices import DeviceSet
+    from .faults import sync_lateness
 
     if engine not in ENGINES:
         raise UserError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
@@ -211,6 +215,9 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
         from .transports.loss import TpdoLoss, tpdo_count
 
         loss = TpdoLoss(drops, scenario.seed, tpdo_count(devices, n), devices.db)
+    lateness = sync_lateness(fault_list, scenario.seed, n, h)
+    if lateness is not None and not hasattr(plant.sim, "advance"):
+        raise UserError(f"--fault sync-jitter: the plant {type(plant.sim).__name__} cannot step to an arbitrary time")
     if engine == "python":
         reason = "the Python path was requested"
     else:
@@ -226,7 +233,8 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
         status_any = _steps_compiled(devices, plant, ctrl, scenario, h, n, loss, out, progress)
     else:
         injector = _device_injector(fault_list, scenario.seed, h, ctrl_cfg.substeps, devices.profile)
-        status_any = _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, progress)
+        status_any = _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, progress,
+                                   None if lateness is None else lateness[0])
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     t = np.arange(1, n + 1) * h
     gamma_d = table[1:n + 1, :, 0]
@@ -238,7 +246,8 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
                              "fallback_reason": None if engine == "python" else reason}
     if fault_list:
         res.summary["faults"] = (loss.records() if loss is not None else []) + \
-            (injector.records() if injector is not None else [])
+            (injector.records() if injector is not None else []) + \
+            ([lateness[1]] if lateness is not None else [])
     return res
 
 
@@ -248,13 +257,13 @@ ENGINES = ("auto", "compiled", "python")
 def direct_faults(faults, profile=None) -> list:
     """The faults the direct transport can inject (``drop`` and the device-level kinds),
     parsed; any other kind is a user error naming it."""
-    from .faults import DEVICE_KINDS, parse_fault
+    from .faults import DEVICE_KINDS, TIMING_KINDS, parse_fault
 
     out = [parse_fault(f, profile) if isinstance(f, str) else f for f in faults or ()]
     for f in out:
-        if f.kind != "drop" and f.kind not in DEVICE_KINDS:
+        if f.kind != "drop" and f.kind not in DEVICE_KINDS + TIMING_KINDS:
             raise UserError(f"--fault {f.spec!r}: {f.kind} needs a bus transport (--transport virtual); "
-                            f"direct supports drop and {', '.join(DEVICE_KINDS)}")
+                            f"direct supports drop, {', '.join(DEVICE_KINDS + TIMING_KINDS)}")
     return out
 
 
@@ -298,8 +307,12 @@ def _hold(view, measured, frames) -> None:
             getattr(view, f)[j] = getattr(measured, f)[j]
 
 
-def _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, progress) -> int:
-    """The reference path: the DeviceSet's Python device models, one call per substep."""
+def _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, progress, lateness=None) -> int:
+    """The reference path: the DeviceSet's Python device models, one call per substep.
+
+    ``lateness[k]``: SYNC k is taken that late (s; ``sync-jitter``): the plant and the
+    valves' current loops run h + lateness[k+1] - lateness[k] from one SYNC to the next, so
+    the devices sample and the valves latch late, while the controller counts substeps."""
     from .devices import Measured, PlantTruth
     from .transports.loss import SLOT_OF
 
@@ -336,13 +349,17 @@ def _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, pro
             ctrl.diag_into(out.diag[k])
         else:
             cur[:] = devices.setpoints          # not active yet: hold what the valves hold
-        i_eff = devices.advance(h)
+        dt = h if lateness is None else h + lateness[k + 1] - lateness[k]
+        i_eff = devices.advance(dt)
         d_acc, d_rate = scenario.disturbance(k * h, k)
         sim.set_disturbance(d_acc, d_rate)
         # true SRS lumped disturbance: actual joint acceleration minus the commanded one
         acc_true = sim.derivative(sim.get_state(), i_eff)[5:8]
         out.x3_true[k] = acc_true - out.diag[k, sl["nu"]]
-        sim.step(i_eff, h)
+        if lateness is None:
+            sim.step(i_eff, h)
+        else:
+            sim.advance(i_eff, dt)
         devices.set_setpoints(cur, k * h)
         out.gamma[k] = sim.q[:3]
         out.modal[k] = sim.q[3:5]

@@ -32,6 +32,10 @@ Grammar of one ``--fault SPEC`` (repeatable; docs/safety.md has the table)::
     bus-error@2s+0.1s             CAN error frames, ,rate=N per substep (1), ,p=P frames lost (0)
     kill-plant@2s                 the plant process dies: nothing more from any device
     kill-controller@2s            the controller process is killed (callback of the harness)
+    sync-jitter:10us[@2s+1s]      direct only: every SYNC (the devices' sample and the valves'
+                                  latch) taken late by |N(0, 10 us)|, seeded; sync-jitter:FILE.npz
+                                  replays the offsets a real-time run measured (`hdfra-hil run
+                                  --mode realtime --out DIR` writes them: sync_k, sync_offset_s)
 
 Wiring in the plant simulator (per SYNC n at node time t; ``k`` below is the SYNC count n,
 monotonic, so delays are exact substeps in lockstep)::
@@ -59,7 +63,8 @@ FRAME_KINDS = ("drop", "delay", "duplicate", "reorder", "crc", "stuck-counter", 
                "node-silence", "bus-error", "kill-plant")
 DEVICE_KINDS = ("sensor-stuck", "sensor-nan", "sensor-range", "amp-fault", "estop")
 PROCESS_KINDS = ("kill-controller",)
-KINDS = FRAME_KINDS + DEVICE_KINDS + PROCESS_KINDS
+TIMING_KINDS = ("sync-jitter",)
+KINDS = FRAME_KINDS + DEVICE_KINDS + PROCESS_KINDS + TIMING_KINDS
 ALIASES = {"encoder-timeout": "Encoder", "pressure-timeout": "Pressure",
            "valve-status-timeout": "ValveStatus", "strain-timeout": "StrainL3"}
 #: which kinds take a probability, a target, a duration as ARG
@@ -109,10 +114,10 @@ def _bad(spec: str, problem: str) -> UserError:
 
 
 def _time(spec: str, text: str, what: str) -> float:
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(ms|s)?\s*", text)
+    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(ms|us|s)?\s*", text)
     if not m:
-        raise _bad(spec, f"{what} {text!r} is not a time (e.g. 2.0s, 500ms)")
-    v = float(m.group(1)) * (1e-3 if m.group(2) == "ms" else 1.0)
+        raise _bad(spec, f"{what} {text!r} is not a time (e.g. 2.0s, 500ms, 20us)")
+    v = float(m.group(1)) * {"ms": 1e-3, "us": 1e-6}.get(m.group(2) or "s", 1.0)
     if not math.isfinite(v) or v > 1e6:
         raise _bad(spec, f"{what} {text!r} is out of range")
     return v
@@ -226,6 +231,15 @@ def parse_fault(spec: str, profile=None) -> Fault:
             raise _bad(spec, f"{kind} takes no argument (got {arg!r})")
         if kind in ("kill-plant", "kill-controller", "estop") and when is None:
             raise _bad(spec, f"{kind} needs an onset (e.g. {kind}@2s)")
+    elif kind == "sync-jitter":
+        if not arg:
+            raise _bad(spec, "sync-jitter needs an RMS time or a file (e.g. sync-jitter:10us, sync-jitter:run.npz)")
+        if arg.lower().endswith(".npz"):
+            extra = {"file": arg}
+        else:
+            delay = _time(spec, arg, "jitter")
+            if not 0.0 < delay <= 1e-3:
+                raise _bad(spec, "jitter must be in (0, 1 ms]")
     elif kind == "delay":
         if not arg:
             raise _bad(spec, "delay needs a duration (e.g. delay:5ms@2s)")
@@ -316,6 +330,58 @@ def parse_faults(specs: Iterable[str] | None, profile=None) -> list[Fault]:
     return [parse_fault(s, profile) for s in (specs or ())]
 
 
+# ----------------------------------------------------------------------------- timing
+def sync_lateness(faults: Iterable[Fault], seed: int, n: int, h: float) -> tuple["np.ndarray", dict] | None:
+    """The direct transport's SYNC times: how late SYNC k (k = 0..n) is taken, in s, from
+    the ``sync-jitter`` faults (summed), and a summary; None without one. Offsets beyond
+    half a substep are clamped there: a real-time loop that late overruns, and the direct
+    loop has no overruns (the summary counts them)."""
+    import numpy as np
+
+    jit = [(i, f) for i, f in enumerate(faults) if f.kind == "sync-jitter"]
+    if not jit:
+        return None
+    d = np.zeros(n + 1)
+    t = np.arange(n + 1) * h
+    sources = []
+    for i, f in jit:
+        on = (t >= f.onset_s - 1e-9) & (t < f.end_s - 1e-9)
+        if "file" in f.params:
+            k, off = _offsets_file(f)
+            keep = (k >= 0) & (k <= n)
+            add = np.zeros(n + 1)
+            add[k[keep]] = off[keep]
+            sources.append(f"{f.params['file']} ({int(keep.sum())} SYNCs)")
+        else:
+            rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, i, 0x5F1])
+            add = np.abs(rng.normal(0.0, f.delay_s, n + 1))
+            sources.append(f"|N(0, {f.delay_s * 1e6:g} us)|")
+        d += np.where(on, add, 0.0)
+    clamped = int(np.count_nonzero(np.abs(d) > 0.5 * h))
+    d = np.clip(d, -0.5 * h, 0.5 * h)
+    dev = np.abs(d - np.median(d)) * 1e6
+    return d, {"kind": "sync-jitter", "sources": sources, "rms_us": float(np.std(d) * 1e6),
+               "p99_us": float(np.percentile(dev, 99)), "max_us": float(dev.max()), "clamped": clamped}
+
+
+def _offsets_file(f: Fault):
+    import numpy as np
+
+    path = f.params["file"]
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "sync_k" not in z.files or "sync_offset_s" not in z.files:
+                raise _bad(f.spec, f"{path} has no sync_k / sync_offset_s arrays (a real-time run's "
+                                   "`hdfra-hil run --mode realtime --out DIR` writes them)")
+            k = np.asarray(z["sync_k"], dtype=np.int64)
+            off = np.asarray(z["sync_offset_s"], dtype=float)
+    except (OSError, ValueError, EOFError) as exc:
+        raise _bad(f.spec, f"cannot read {path}: {exc}") from None
+    if k.shape != off.shape or k.ndim != 1 or not np.all(np.isfinite(off)):
+        raise _bad(f.spec, f"{path}: sync_k and sync_offset_s must be 1-D, of one length, finite")
+    return k, off
+
+
 # ----------------------------------------------------------------------------- injector
 
 class _E2E:
@@ -393,6 +459,10 @@ class FaultInjector:
         self.profile = _profile(profile)
         self.db = self.profile.db
         self.faults = [f if isinstance(f, Fault) else parse_fault(f, self.profile) for f in (faults or ())]
+        for f in self.faults:
+            if f.kind in TIMING_KINDS:
+                raise _bad(f.spec, "a direct-transport fault (--transport direct): over a bus in real time "
+                                   "the loop's own SYNC jitter is the real one (the result's sampling.jitter_us)")
         self.seed = int(seed)
         self.substep_s = float(substep_s)
         self.major_substeps = int(major_substeps)

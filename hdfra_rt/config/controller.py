@@ -93,7 +93,7 @@ FIELDS = [
       "torque reference G1 nu + Phi1 (true) or G1 nu with Phi1 left to the observer, as eq. 34 puts it in f(x)"),
     P("beso.omega0_rad_s", 60.0, "rad/s", "base observer bandwidth"),
     N("beso.eta", 0.7, "1/s", "bandwidth adaptation rate"),
-    P("beso.xi_ref_rad", 1.4e-6, "rad", "adaptation error scale"),
+    P("beso.xi_ref_rad", 1.2e-5, "rad", "adaptation error scale (two encoder counts: docs/control.md)"),
     P("beso.tau_gamma_s", 0.05, "s", "adaptive gain relaxation"),
     V("beso.gamma_max", (0.6, 0.0, 0.0), 3, "1", "adaptive gain bound per joint", lo=0.0, hi=10.0),
     V("beso.measured_torque_weight", (0.0, 1.0, 1.0), 3, "1",

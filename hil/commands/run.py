@@ -62,9 +62,13 @@ def run(args: argparse.Namespace) -> int:
         write_json(args.json, summary)      # the result first: nothing after it can lose it
     if args.out:
         os.makedirs(args.out, exist_ok=True)
+        # real time: each sample's SYNC offset from the grid too (a direct run replays them:
+        # --fault sync-jitter:THIS.npz)
+        timing = {} if result.sync_offsets is None else {"sync_k": result.sync_offsets[0],
+                                                         "sync_offset_s": result.sync_offsets[1]}
         np.savez_compressed(os.path.join(args.out, f"{args.controller}_{args.scenario}.npz"), t=result.t,
                             gamma=result.gamma, gamma_d=result.gamma_d, current=result.current,
-                            diag=result.diag, x3_true=result.x3_true, modal=result.modal)
+                            diag=result.diag, x3_true=result.x3_true, modal=result.modal, **timing)
         from ..report import plot_results
 
         summary["plots"] = plot_results({(args.scenario, args.controller): result}, args.out)

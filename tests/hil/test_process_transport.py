@@ -63,10 +63,14 @@ def test_lockstep_over_process_tracks_like_the_direct_transport():
     """The same device models and schedule as the in-process direct transport (which
     boots the devices without the bus, docs/hil.md "Parity"): within 10 %, as over vcan0
     (tests/vcan/test_vcan_hil.py). The in-process virtual bus is no steadier reference on
-    a loaded machine: its plant thread shares the controller's GIL."""
-    a = run_case("cc", "paper-nominal", transport="process", duration_s=1.3)
-    b = run_case("cc", "paper-nominal", transport="direct", duration_s=1.3)
-    ra, rb = a.summary["metrics"]["rmse_ss_rad"], b.summary["metrics"]["rmse_ss_rad"]
+    a loaded machine: its plant thread shares the controller's GIL. Compared from t = 2 s:
+    the start transient's tail rings on joints 2-3 in 1-2 s with a phase that differs
+    between the paths (see tests/hil/test_hil_virtual.py)."""
+    from hil.metrics import tracking_metrics
+
+    a = run_case("cc", "paper-nominal", transport="process", duration_s=3.0)
+    b = run_case("cc", "paper-nominal", transport="direct", duration_s=3.0)
+    ra, rb = (tracking_metrics(r.t, r.gamma, r.gamma_d, r.current, settle_s=2.0)["rmse_ss_rad"] for r in (a, b))
     print(f"\nprocess rmse_ss {ra}\ndirect  rmse_ss {rb}")
     for j, (x, y) in enumerate(zip(ra, rb)):
         assert abs(x - y) <= 0.10 * y, f"joint {j + 1}: process {x:.4e} vs direct {y:.4e}"

@@ -1,0 +1,113 @@
+"""`--fault sync-jitter`: the direct transport takes every SYNC (the devices' sample, the
+valves' latch) late by a seeded random amount, or by the offsets a real-time run measured,
+while the controller counts substeps. A real-time run reports its own sampling jitter and
+writes those offsets with `--out`. Over a bus the fault is refused: there the jitter is real."""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from hdfra_rt.config.controller import load_controller_config
+from hdfra_rt.errors import UserError
+from hil.bus_harness import sample_jitter_us
+from hil.closed_loop import run_direct
+from hil.faults import parse_fault, sync_lateness
+from hil.harness import run_case
+from hil.scenarios import get_scenario
+
+H = 1e-3
+CIA = load_controller_config(None, {"bus.profile": "cia"})
+
+
+def _offsets_file(path, k, off):
+    np.savez(path, sync_k=np.asarray(k), sync_offset_s=np.asarray(off, dtype=float))
+    return str(path)
+
+
+def test_the_spec_takes_an_rms_time_or_a_file():
+    f = parse_fault("sync-jitter:20us@2s+1s")
+    assert f.kind == "sync-jitter" and f.delay_s == pytest.approx(20e-6) and (f.onset_s, f.duration_s) == (2.0, 1.0)
+    assert parse_fault("sync-jitter:run.npz").params == {"file": "run.npz"}
+
+
+@pytest.mark.parametrize("spec, problem", [
+    ("sync-jitter", "needs an RMS time or a file"),
+    ("sync-jitter:3ms", "jitter must be in (0, 1 ms]"),
+    ("sync-jitter:fast", "is not a time"),
+])
+def test_a_bad_spec_is_one_line_naming_it(spec, problem):
+    with pytest.raises(UserError, match="^" + re.escape(f"--fault {spec!r}: ") + ".*" + re.escape(problem)):
+        parse_fault(spec)
+
+
+def test_random_lateness_is_seeded_non_negative_and_confined_to_its_window():
+    f = parse_fault("sync-jitter:50us@1s+0.5s")
+    d1, info = sync_lateness([f], seed=3, n=2000, h=H)
+    d2, _ = sync_lateness([f], seed=3, n=2000, h=H)
+    d3, _ = sync_lateness([f], seed=4, n=2000, h=H)
+    assert np.array_equal(d1, d2) and not np.array_equal(d1, d3)
+    k = np.arange(2001)
+    inside = (k >= 1000) & (k < 1500)
+    assert np.all(d1[~inside] == 0.0) and np.all(d1[inside] >= 0.0)
+    assert 25.0 < np.std(d1[inside]) * 1e6 < 40.0          # |N(0, 50 us)|: std 0.60 sigma
+    assert info["kind"] == "sync-jitter" and info["clamped"] == 0
+    assert sync_lateness([parse_fault("drop:0.1")], 0, 10, H) is None
+
+
+def test_offsets_from_a_file_land_on_their_substeps_and_stalls_are_clamped(tmp_path):
+    path = _offsets_file(tmp_path / "rt.npz", [5, 6, 7, 99999], [10e-6, -4e-6, 3e-3, 1e-6])
+    d, info = sync_lateness([parse_fault(f"sync-jitter:{path}")], 0, 100, H)
+    assert d[5] == pytest.approx(10e-6) and d[6] == pytest.approx(-4e-6)
+    assert d[7] == pytest.approx(0.5 * H) and info["clamped"] == 1       # a 3 ms stall: half a substep
+    assert np.count_nonzero(d) == 3                                     # beyond the run: ignored
+
+
+@pytest.mark.parametrize("content, problem", [
+    (None, "cannot read"),
+    ({"k": [1]}, "has no sync_k / sync_offset_s"),
+    ({"sync_k": [1, 2], "sync_offset_s": [0.0]}, "must be 1-D, of one length"),
+])
+def test_a_bad_offsets_file_is_one_line(tmp_path, content, problem):
+    path = tmp_path / "bad.npz"
+    if content is not None:
+        np.savez(path, **{k: np.asarray(v) for k, v in content.items()})
+    f = parse_fault(f"sync-jitter:{path}")
+    with pytest.raises(UserError, match=problem):
+        sync_lateness([f], 0, 10, H)
+
+
+def test_zero_offsets_reproduce_the_plain_run_bit_for_bit(tmp_path):
+    """The jittered path (the plant advanced to each SYNC's time) is the plain one when
+    every SYNC is on time."""
+    path = _offsets_file(tmp_path / "zero.npz", np.arange(3001), np.zeros(3001))
+    sc = get_scenario("paper-nominal")
+    plain = run_direct("cc", sc, ctrl_cfg=CIA, duration_s=3.0)
+    zero = run_direct("cc", sc, ctrl_cfg=CIA, duration_s=3.0, faults=[f"sync-jitter:{path}"])
+    assert np.array_equal(plain.gamma, zero.gamma) and np.array_equal(plain.current, zero.current)
+
+
+def test_jitter_changes_the_run_and_is_reported():
+    sc = get_scenario("paper-nominal")
+    plain = run_direct("cc", sc, ctrl_cfg=CIA, duration_s=3.0)
+    jit = run_direct("cc", sc, ctrl_cfg=CIA, duration_s=3.0, faults=["sync-jitter:30us"])
+    assert not np.array_equal(plain.gamma, jit.gamma)
+    (rec,) = jit.summary["faults"]
+    assert rec["kind"] == "sync-jitter" and 10.0 < rec["rms_us"] < 25.0 and rec["clamped"] == 0
+    assert jit.summary["engine"]["name"] == "python"
+
+
+def test_over_a_bus_the_fault_is_refused_before_the_bus_opens():
+    with pytest.raises(UserError, match="a direct-transport fault"):
+        run_case("cc", "paper-nominal", transport="virtual", mode="lockstep", duration_s=1.5,
+                 faults=["sync-jitter:10us"])
+
+
+def test_the_sampling_jitter_is_measured_against_the_grid_without_its_offset():
+    k = np.arange(1000)
+    t = 7.0 + k * H + 250e-6                      # the grid's own offset (the first SYNC's lateness)
+    t[100] += 40e-6                               # one SYNC 40 us late
+    j = sample_jitter_us(t, k, H)
+    assert j["p50"] == pytest.approx(0.0, abs=1e-3) and j["max"] == pytest.approx(40.0, rel=1e-6)
+    assert sample_jitter_us(t[:5], k[:5], H) is None
