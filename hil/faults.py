@@ -35,7 +35,8 @@ Grammar of one ``--fault SPEC`` (repeatable; docs/safety.md has the table)::
     sync-jitter:10us[@2s+1s]      direct only: every SYNC (the devices' sample and the valves'
                                   latch) taken late by |N(0, 10 us)|, seeded; sync-jitter:FILE.npz
                                   replays the offsets a real-time run measured (`hdfra-hil run
-                                  --mode realtime --out DIR` writes them: sync_k, sync_offset_s)
+                                  --mode realtime --out DIR` writes them: sync_k, sync_offset_s);
+                                  sync-jitter:measured, the packaged ones (hil/data)
 
 Wiring in the plant simulator (per SYNC n at node time t; ``k`` below is the SYNC count n,
 monotonic, so delays are exact substeps in lockstep)::
@@ -54,6 +55,7 @@ from __future__ import annotations
 import math
 import random
 import re
+from pathlib import Path
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, NamedTuple
 
@@ -64,6 +66,9 @@ FRAME_KINDS = ("drop", "delay", "duplicate", "reorder", "crc", "stuck-counter", 
 DEVICE_KINDS = ("sensor-stuck", "sensor-nan", "sensor-range", "amp-fault", "estop")
 PROCESS_KINDS = ("kill-controller",)
 TIMING_KINDS = ("sync-jitter",)
+#: SYNC offsets measured in a real-time run (two processes over unixcan, CC, 10 s, 2-core VM,
+#: 2026-12-23: |offset| p50 2 us, p99 17 us, p99.9 255 us): sync-jitter:measured
+MEASURED_OFFSETS = Path(__file__).resolve().parent / "data" / "sync_offsets_measured.npz"
 KINDS = FRAME_KINDS + DEVICE_KINDS + PROCESS_KINDS + TIMING_KINDS
 ALIASES = {"encoder-timeout": "Encoder", "pressure-timeout": "Pressure",
            "valve-status-timeout": "ValveStatus", "strain-timeout": "StrainL3"}
@@ -233,8 +238,11 @@ def parse_fault(spec: str, profile=None) -> Fault:
             raise _bad(spec, f"{kind} needs an onset (e.g. {kind}@2s)")
     elif kind == "sync-jitter":
         if not arg:
-            raise _bad(spec, "sync-jitter needs an RMS time or a file (e.g. sync-jitter:10us, sync-jitter:run.npz)")
-        if arg.lower().endswith(".npz"):
+            raise _bad(spec, "sync-jitter needs an RMS time, a file or 'measured' "
+                             "(e.g. sync-jitter:10us, sync-jitter:run.npz, sync-jitter:measured)")
+        if arg == "measured":           # the packaged offsets of a real-time run (hil/data)
+            extra = {"file": str(MEASURED_OFFSETS)}
+        elif arg.lower().endswith(".npz"):
             extra = {"file": arg}
         else:
             delay = _time(spec, arg, "jitter")

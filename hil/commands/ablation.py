@@ -68,6 +68,9 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--scenario", action="append", choices=("paper-nominal", "paper-disturbed"), default=None,
                    help="scenario (repeatable; default paper-nominal)")
     p.add_argument("--rows", default=None, metavar="NAMES", help="comma-separated subset of rows (default all)")
+    p.add_argument("--fault", action="append", default=None, metavar="SPEC",
+                   help="inject into every row, e.g. sync-jitter:10us or a real-time run's offsets "
+                        "(sync-jitter:RUN.npz): what each element buys under that timing; repeatable")
     add_common(p)
     p.set_defaults(func=run)
 
@@ -100,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
             try:
                 res = run_case("cc", scen, transport=args.transport, mode=args.mode, plant_params=plant,
                                ctrl_cfg=cfg, duration_s=duration, seed=args.seed, channel=args.channel,
-                               progress=lambda f, i=i, n=row.name: bar.update(i + f, f"{n} {scen}"))
+                               faults=args.fault, progress=lambda f, i=i, n=row.name: bar.update(i + f, f"{n} {scen}"))
                 m = res.summary["metrics"]
                 item = {"rmse_ss_rad": m["rmse_ss_rad"], "iater_ss": m["iater_ss"], "diverged": False}
             except FloatingPointError:
@@ -115,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
                         "scenario": scen, **item})
     bar.close()
     doc = {"reference": "shipped", "scenarios": scenarios, "transport": args.transport,
-           "duration_s": duration or 10.0, "rows": out}
+           "duration_s": duration or 10.0, "faults": args.fault or [], "rows": out}
     write_json(args.json, doc)
     print(format_rows(out), file=sys.stderr if args.json == "-" else sys.stdout)
     return 0

@@ -33,7 +33,7 @@ def test_the_spec_takes_an_rms_time_or_a_file():
 
 
 @pytest.mark.parametrize("spec, problem", [
-    ("sync-jitter", "needs an RMS time or a file"),
+    ("sync-jitter", "needs an RMS time, a file or 'measured'"),
     ("sync-jitter:3ms", "jitter must be in (0, 1 ms]"),
     ("sync-jitter:fast", "is not a time"),
 ])
@@ -62,6 +62,15 @@ def test_offsets_from_a_file_land_on_their_substeps_and_stalls_are_clamped(tmp_p
     assert d[5] == pytest.approx(10e-6) and d[6] == pytest.approx(-4e-6)
     assert d[7] == pytest.approx(0.5 * H) and info["clamped"] == 1       # a 3 ms stall: half a substep
     assert np.count_nonzero(d) == 3                                     # beyond the run: ignored
+
+
+def test_measured_replays_the_packaged_offsets_of_a_real_time_run():
+    """`sync-jitter:measured`: the offsets of a 10 s real-time two-process run, shipped
+    with the package (a few microseconds typically, stalls clamped to half a substep)."""
+    d, info = sync_lateness([parse_fault("sync-jitter:measured")], 0, 10_000, H)
+    assert info["sources"][0].endswith("sync_offsets_measured.npz (10000 SYNCs)")
+    dev = np.abs(d - np.median(d)) * 1e6
+    assert np.percentile(dev, 50) < 5.0 and 0 < info["clamped"] < 100
 
 
 @pytest.mark.parametrize("content, problem", [
