@@ -17,6 +17,7 @@ import threading
 from typing import Iterable
 
 import can
+import numpy as np
 
 
 class CaptureWriter:
@@ -68,6 +69,36 @@ def write_capture(path: str | os.PathLike, frames: Iterable, channel: str = "vca
         return w.frames
 
 
+CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
+
+_SPECIAL_FLAGS = CAN_RTR_FLAG | CAN_ERR_FLAG
+
+
+def _write_candump_lines(log, entries, channel: str) -> int:
+    """Data frames of a capture ring batch as candump lines, in one write: the lines
+    python-can's CanutilsLogWriter would write (a test compares them byte for byte), at
+    2-4 us a line on this machine against 20 us for a Message and a write per frame. This
+    thread holds the GIL meanwhile, which the real-time loop's substeps need; the faster
+    formatting did not remove the lateness a capture adds to real-time sampling, though
+    (docs/hil.md, "Captures in real time")."""
+    from .frameio import DIRECTION_RX
+
+    ts = entries["t_ns"] * 1e-9
+    if log.last_timestamp is None:        # as python-can: no line earlier than the first one
+        log.last_timestamp = float(ts[0]) or 0.0
+    ts = np.maximum(ts, log.last_timestamp)
+    ids = entries["can_id"]
+    ext = ((ids & CAN_EFF_FLAG) != 0).tolist()
+    n2 = (2 * np.minimum(entries["len"], 8)).tolist()
+    rx = (entries["direction"] == DIRECTION_RX).tolist()
+    hexes = entries["data"].tobytes().hex().upper()       # 16 hex digits per entry
+    lines = [f"({t:f}) {channel} {(f'{i & 0x1FFFFFFF:08X}' if e else f'{i & 0x7FF:03X}')}#"
+             f"{hexes[16 * k:16 * k + m]}{' R' if r else ' T'}\n"
+             for k, (t, i, e, m, r) in enumerate(zip(ts.tolist(), ids.tolist(), ext, n2, rx))]
+    log.file.write("".join(lines))
+    return len(lines)
+
+
 class RingCaptureThread(threading.Thread):
     """Drains a ``CaptureRing`` into a ``CaptureWriter`` every ``interval_s`` (a
     SCHED_OTHER thread: it takes the GIL, the loop that fills the ring does not need
@@ -85,10 +116,22 @@ class RingCaptureThread(threading.Thread):
         self.error: BaseException | None = None
 
     def flush(self) -> int:
+        entries = self.ring.take()
+        if len(entries) == 0:
+            return 0
+        log = getattr(self.writer, "_writer", None)
+        if isinstance(log, can.CanutilsLogWriter) and not np.any(entries["can_id"] & _SPECIAL_FLAGS):
+            self.writer.frames += _write_candump_lines(log, entries, self.writer.channel)
+        else:
+            self._flush_messages(entries)
+        self.frames += len(entries)
+        return len(entries)
+
+    def _flush_messages(self, entries) -> None:
+        """One python-can Message per entry (other formats, remote and error frames)."""
         from .canframe import unpack_frame
         from .frameio import DIRECTION_RX
 
-        entries = self.ring.take()
         raw = entries.tobytes()
         size = entries.dtype.itemsize
         at = entries.dtype.fields["can_id"][1]             # where the entry's struct can_frame starts
@@ -96,8 +139,6 @@ class RingCaptureThread(threading.Thread):
             frame = raw[i * size + at:i * size + at + 16]
             self.writer.write(unpack_frame(frame, int(e["t_ns"]) * 1e-9, self.writer.channel,
                                            is_rx=int(e["direction"]) == DIRECTION_RX))
-        self.frames += len(entries)
-        return len(entries)
 
     def run(self) -> None:
         try:

@@ -89,9 +89,12 @@ def run(args: argparse.Namespace) -> int:
         capture = timing_log = None
         name = ctl if variant == "paper-gains" else f"{ctl}-{variant}"
         if on_bus:
-            # every frame of every case in candump format, and the loop's timing log
-            root, ext = os.path.splitext(args.capture or os.path.join(out_dir, "capture.log"))
-            capture = f"{root}_{name}_{scen}{ext or '.log'}"
+            # every frame of every case in candump format (in real time only when asked:
+            # the capture thread delays 1 % of the SYNCs by ~250 us, docs/hil.md), and the
+            # loop's timing log
+            if args.capture or args.mode != "realtime":
+                root, ext = os.path.splitext(args.capture or os.path.join(out_dir, "capture.log"))
+                capture = f"{root}_{name}_{scen}{ext or '.log'}"
             timing_log = os.path.join(out_dir, f"timing_{name}_{scen}.htl")
         result = run_case(ctl, scen, transport=args.transport, mode=args.mode, plant_params=plant,
                           ctrl_cfg=cfg, duration_s=duration, seed=args.seed, channel=args.channel,
@@ -131,9 +134,12 @@ def run(args: argparse.Namespace) -> int:
     note = _command_rate_note(ctrl)
     if note:
         print(note, file=stream)
-    if on_bus:
+    if on_bus and (args.capture or args.mode != "realtime"):
         print(f"captures (candump .log, decode with `cantools decode {dbc}`): "
               f"{os.path.join(out_dir, 'capture_*.log')}", file=stream)
+    elif on_bus:
+        print("captures: none in real time unless --capture is given (a capture delays 1 % of "
+              "the SYNCs by ~250 us: docs/hil.md, \"Captures in real time\")", file=stream)
         print(f"timing reports: {', '.join(reports)}", file=stream)
     return 0
 
