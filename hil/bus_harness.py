@@ -34,6 +34,7 @@ from hdfra_rt.heartbeat_bridge import start_heartbeat_bridge
 from hdfra_rt.node import ControllerNode
 
 from .closed_loop import RunResult, _result
+from .metrics import grid_offsets, offset_stats_us
 from .plant.params import load_plant_params
 from .plant_sim import PlantSimulator
 from hdfra_rt.reference import reference_table
@@ -373,10 +374,9 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
         k_of = k_all[idx]
     t = k_of * h
     jitter = offsets = None
-    if mode != "lockstep":
-        jitter = sample_jitter_us(t_all[idx], k_of, h)
-        off = t_all[idx] - k_of * h
-        offsets = (k_of.copy(), off - np.median(off)) if off.size else None
+    if mode != "lockstep" and k_of.size:
+        offsets = (k_of.copy(), grid_offsets(t_all[idx], k_of, h))
+        jitter = sample_jitter_us(offsets[1])
     gamma = q[idx, :3]
     modal = q[idx, 3:5]
     k_of = np.clip(k_of, 0, table.shape[0] - 1)
@@ -403,14 +403,8 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
     return res
 
 
-def sample_jitter_us(t: np.ndarray, k: np.ndarray, h: float) -> dict | None:
-    """Real time: how far each SYNC's sample (the plant's receive time) lies from the
-    substep grid, after the grid's own offset (the median) is taken out: the timing
-    quality the tracking sees (docs/hil.md, "Sampling jitter"). None for < 10 samples."""
-    t = np.asarray(t, dtype=float)
-    if t.size < 10:
-        return None
-    off = t - np.asarray(k, dtype=float) * h
-    dev = np.abs(off - np.median(off)) * 1e6
-    return {"n": int(t.size), "std": float(np.std(off) * 1e6), "p50": float(np.percentile(dev, 50)),
-            "p99": float(np.percentile(dev, 99)), "max": float(dev.max())}
+def sample_jitter_us(offsets: np.ndarray) -> dict | None:
+    """Real time: the figures of each SYNC sample's offset from the substep grid (the
+    plant's receive times through ``grid_offsets``): the timing quality the tracking sees
+    (docs/hil.md, "Sampling jitter"). None for < 10 samples."""
+    return offset_stats_us(offsets) if len(offsets) >= 10 else None

@@ -110,8 +110,9 @@ class Fault:
     def end_s(self) -> float:
         return math.inf if self.duration_s is None else self.onset_s + self.duration_s
 
-    def active(self, t: float) -> bool:
-        return self.onset_s - 1e-9 <= t < self.end_s - 1e-9
+    def active(self, t):
+        """At time ``t`` (s; or an array of times: a mask)."""
+        return (self.onset_s - 1e-9 <= t) & (t < self.end_s - 1e-9)
 
 
 def _bad(spec: str, problem: str) -> UserError:
@@ -346,6 +347,8 @@ def sync_lateness(faults: Iterable[Fault], seed: int, n: int, h: float) -> tuple
     loop has no overruns (the summary counts them)."""
     import numpy as np
 
+    from .metrics import offset_stats_us
+
     jit = [(i, f) for i, f in enumerate(faults) if f.kind == "sync-jitter"]
     if not jit:
         return None
@@ -353,7 +356,7 @@ def sync_lateness(faults: Iterable[Fault], seed: int, n: int, h: float) -> tuple
     t = np.arange(n + 1) * h
     sources = []
     for i, f in jit:
-        on = (t >= f.onset_s - 1e-9) & (t < f.end_s - 1e-9)
+        on = f.active(t)
         if "file" in f.params:
             k, off = _offsets_file(f)
             keep = (k >= 0) & (k <= n)
@@ -367,9 +370,9 @@ def sync_lateness(faults: Iterable[Fault], seed: int, n: int, h: float) -> tuple
         d += np.where(on, add, 0.0)
     clamped = int(np.count_nonzero(np.abs(d) > 0.5 * h))
     d = np.clip(d, -0.5 * h, 0.5 * h)
-    dev = np.abs(d - np.median(d)) * 1e6
-    return d, {"kind": "sync-jitter", "sources": sources, "rms_us": float(np.std(d) * 1e6),
-               "p99_us": float(np.percentile(dev, 99)), "max_us": float(dev.max()), "clamped": clamped}
+    # the same figures a real-time run reports (sampling.jitter_us), about the median
+    return d, {"kind": "sync-jitter", "sources": sources, "jitter_us": offset_stats_us(d - np.median(d)),
+               "clamped": clamped}
 
 
 def _offsets_file(f: Fault):

@@ -53,3 +53,18 @@ def disturbance_error_ratio(t, estimate, truth, settle_s=1.0, band_hz=None, dt=N
     num = np.sqrt(np.mean((est[ss] - tru[ss]) ** 2, axis=0))
     den = np.sqrt(np.mean(tru[ss] ** 2, axis=0))
     return [float(n / d) if d > 0 else float("nan") for n, d in zip(num, den)]
+
+
+def grid_offsets(t, k, h: float) -> np.ndarray:
+    """How far each sample time ``t`` lies from its substep ``k`` on the grid of ``h``,
+    with the grid's own offset (the median) taken out (s)."""
+    off = np.asarray(t, dtype=float) - np.asarray(k, dtype=float) * h
+    return off - np.median(off) if off.size else off
+
+
+def offset_stats_us(off) -> dict:
+    """Sampling-time offsets (s, centred) as us figures: std, and p50 / p99 / max of
+    their magnitude. One form for a real-time run's measured jitter and a replayed one."""
+    dev = np.abs(off) * 1e6
+    return {"n": int(dev.size), "std": float(np.std(off) * 1e6), "p50": float(np.percentile(dev, 50)),
+            "p99": float(np.percentile(dev, 99)), "max": float(dev.max())}

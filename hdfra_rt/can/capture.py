@@ -40,6 +40,12 @@ class CaptureWriter:
         self._writer.on_message_received(msg)
         self.frames += 1
 
+    @property
+    def candump(self):
+        """The python-can candump writer behind a ``.log`` capture (None for other formats):
+        batches of data frames are written to it as lines, without a Message each."""
+        return self._writer if isinstance(self._writer, can.CanutilsLogWriter) else None
+
     def write_frame(self, frame_id: int, data: bytes, timestamp: float = 0.0) -> None:
         self.write(can.Message(timestamp=timestamp, arbitration_id=frame_id, data=data,
                                is_extended_id=False))
@@ -119,8 +125,8 @@ class RingCaptureThread(threading.Thread):
         entries = self.ring.take()
         if len(entries) == 0:
             return 0
-        log = getattr(self.writer, "_writer", None)
-        if isinstance(log, can.CanutilsLogWriter) and not np.any(entries["can_id"] & _SPECIAL_FLAGS):
+        log = getattr(self.writer, "candump", None)       # (a writer of another kind may be given)
+        if log is not None and not np.any(entries["can_id"] & _SPECIAL_FLAGS):
             self.writer.frames += _write_candump_lines(log, entries, self.writer.channel)
         else:
             self._flush_messages(entries)

@@ -85,14 +85,15 @@ def run(args: argparse.Namespace) -> int:
         # the bus profile's effective DBC (node ids, SYNC as configured): the captures' contract
         prof = ctrl.bus.profile()
         dbc = str(prof.write_dbc(os.path.join(out_dir, f"bus_{prof.name}.dbc")))
+    # captures: every case's frames over a bus; in real time only when asked (the capture
+    # thread delays 1 % of the SYNCs by ~250 us, docs/hil.md)
+    capturing = on_bus and (bool(args.capture) or args.mode != "realtime")
     for i, (scen, ctl, variant, cfg) in enumerate(plan):
         capture = timing_log = None
         name = ctl if variant == "paper-gains" else f"{ctl}-{variant}"
         if on_bus:
-            # every frame of every case in candump format (in real time only when asked:
-            # the capture thread delays 1 % of the SYNCs by ~250 us, docs/hil.md), and the
-            # loop's timing log
-            if args.capture or args.mode != "realtime":
+            # every frame of every case in candump format, and the loop's timing log
+            if capturing:
                 root, ext = os.path.splitext(args.capture or os.path.join(out_dir, "capture.log"))
                 capture = f"{root}_{name}_{scen}{ext or '.log'}"
             timing_log = os.path.join(out_dir, f"timing_{name}_{scen}.htl")
@@ -134,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     note = _command_rate_note(ctrl)
     if note:
         print(note, file=stream)
-    if on_bus and (args.capture or args.mode != "realtime"):
+    if capturing:
         print(f"captures (candump .log, decode with `cantools decode {dbc}`): "
               f"{os.path.join(out_dir, 'capture_*.log')}", file=stream)
     elif on_bus:

@@ -14,6 +14,7 @@ from hdfra_rt.errors import UserError
 from hil.bus_harness import sample_jitter_us
 from hil.closed_loop import run_direct
 from hil.faults import parse_fault, sync_lateness
+from hil.metrics import grid_offsets
 from hil.harness import run_case
 from hil.scenarios import get_scenario
 
@@ -103,7 +104,7 @@ def test_jitter_changes_the_run_and_is_reported():
     jit = run_direct("cc", sc, ctrl_cfg=CIA, duration_s=3.0, faults=["sync-jitter:30us"])
     assert not np.array_equal(plain.gamma, jit.gamma)
     (rec,) = jit.summary["faults"]
-    assert rec["kind"] == "sync-jitter" and 10.0 < rec["rms_us"] < 25.0 and rec["clamped"] == 0
+    assert rec["kind"] == "sync-jitter" and 10.0 < rec["jitter_us"]["std"] < 25.0 and rec["clamped"] == 0
     assert jit.summary["engine"]["name"] == "python"
 
 
@@ -117,6 +118,6 @@ def test_the_sampling_jitter_is_measured_against_the_grid_without_its_offset():
     k = np.arange(1000)
     t = 7.0 + k * H + 250e-6                      # the grid's own offset (the first SYNC's lateness)
     t[100] += 40e-6                               # one SYNC 40 us late
-    j = sample_jitter_us(t, k, H)
+    j = sample_jitter_us(grid_offsets(t, k, H))
     assert j["p50"] == pytest.approx(0.0, abs=1e-3) and j["max"] == pytest.approx(40.0, rel=1e-6)
-    assert sample_jitter_us(t[:5], k[:5], H) is None
+    assert sample_jitter_us(grid_offsets(t[:5], k[:5], H)) is None
