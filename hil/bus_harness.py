@@ -46,7 +46,10 @@ TWO_PROCESS_RT_PRIORITY = 80
 
 
 class _Recorder:
-    """Per-substep log of the node's commands and diagnostics (preallocated)."""
+    """Per-substep log of the node's commands and diagnostics (preallocated).
+
+    A substep an overrun skipped sent no command (its catch-up step runs inside the node,
+    without this callback): the valves held the last one, and so does its row."""
 
     def __init__(self, n: int, progress=None):
         self.n = n
@@ -54,10 +57,16 @@ class _Recorder:
         self.current = np.zeros((n, 3))
         self.diag = np.zeros((n, DIAG_SIZE))
         self.status = np.zeros(n, dtype=np.int64)
+        self.k_last = -1
 
     def __call__(self, node) -> None:
         k = node.k
         if 0 <= k < self.n:
+            if 0 <= self.k_last < k - 1:
+                self.current[self.k_last + 1:k] = self.current[self.k_last]
+                self.diag[self.k_last + 1:k] = self.diag[self.k_last]
+                self.status[self.k_last + 1:k] = self.status[self.k_last]
+            self.k_last = k
             self.current[k] = node.command_currents
             node.diag_into(self.diag[k])
             self.status[k] = node.last_status

@@ -910,8 +910,11 @@ cdef class CompositeController(Controller):
             any_fresh |= fresh[j]
         if any_fresh and self.diag.t_s > self.t_enc:
             update = True
-        elif j_in_cycle == self.sch.srs_substep and self.diag.t_s - self.t_enc > 1.5 * self.sch.major_period_s:
-            # every encoder sample is missing: predict over the major period, no correction
+        elif j_in_cycle == self.sch.srs_substep and self.diag.t_s > self.t_enc:
+            # the law's substep without any encoder sample (lost, late, or a substep an
+            # overrun skipped): the observer predicts to now, no correction. The law on the
+            # last sample's state instead (10 ms old) kicked the arm by 13 mrad on joint 3
+            # for one lost sample set (docs/control.md, "A missing sample at the law's substep")
             fresh[0] = 0
             fresh[1] = 0
             fresh[2] = 0

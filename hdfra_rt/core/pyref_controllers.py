@@ -999,8 +999,8 @@ class PyCompositeController(PyController):
         update = None
         if any(fresh) and d.t_s > self.t_enc:
             update = fresh
-        elif j_in_cycle == self.srs_substep and d.t_s - self.t_enc > 1.5 * self.major_period_s:
-            update = [False, False, False]     # every encoder sample is missing: predict only
+        elif j_in_cycle == self.srs_substep and d.t_s > self.t_enc:
+            update = [False, False, False]     # the law's substep without a sample: predict to now
         if update is not None:
             if self.beso_paper:
                 self._beso_update_paper(m, update, d.t_s - self.t_enc, d.t_s)
