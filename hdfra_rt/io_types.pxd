@@ -41,6 +41,8 @@ cdef struct Measurement:
     double spool_pos_frac[3]                # spool position, fraction of full stroke
     uint16_t valve_status[3]                # CiA 408 status word
     uint32_t fresh_mask
+    double sample_late_s                    # how far behind its substep's grid time this substep's
+                                            # SYNC went out (the devices sample on its arrival); 0: on time
 
 cdef struct Command:
     double valve_current_a[3]               # setpoint to the valve amplifiers

@@ -32,7 +32,7 @@ import numpy as np
 from libc.stdint cimport uint8_t, uint32_t, uint64_t, int64_t
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset
-from libc.math cimport isfinite
+from libc.math cimport isfinite, NAN
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 from hdfra_rt.io_types cimport Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
@@ -53,6 +53,9 @@ def _choices(db, message, signal):
         raise ValueError(f"DBC: {message}.{signal} has no value table")
     return {str(name): int(code) for code, name in sig.choices.items()}
 
+
+#: a SYNC later than this behind the substep grid is counted (bus.sync_late.over_100us)
+cdef double SYNC_LATE_REPORT_S = 100e-6
 
 cdef enum:
     MAX_EXPECTED = 64             # answers one SYNC may expect (a bit each in a uint64 mask)
@@ -94,6 +97,12 @@ cdef class ControllerNode:
     cdef long k_last_sync         # substep whose SYNC was sent last (-1: none yet)
     cdef int sync_catchup_period  # devices count SYNCs: their phase period (0: they read the counter)
     cdef readonly long catchup_syncs   # SYNCs sent late for substeps an overrun skipped
+    cdef double sync_origin_s     # the substep grid's origin on CLOCK_MONOTONIC, learnt from the
+                                  # SYNC send times (their earliest t - k h); NaN: not yet
+    cdef long k_origin            # the substep of the last SYNC timed (a smaller k: a new run)
+    cdef readonly double sync_late_max_s   # the latest SYNC behind the grid (real time)
+    cdef readonly long sync_late_count     # SYNCs sent more than SYNC_LATE_REPORT_S late
+    cdef readonly long syncs_timed
     cdef readonly long catchup_substeps    # controller steps run late for them
     cdef int sync_grace           # how late the oldest catch-up SYNC went out (substeps)
     cdef long k_grace             # the substep that sent them (-1: none)
@@ -227,6 +236,8 @@ cdef class ControllerNode:
         self.k = 0
         self.k_last_tx = -1
         self.k_last_sync = -1
+        self.sync_origin_s = NAN
+        self.k_origin = -1
         self.catchup_syncs = 0
         self.catchup_substeps = 0
         self.sync_grace = 0
@@ -444,6 +455,26 @@ cdef class ControllerNode:
         self._send_sync_k(self.k)
         self.k_last_sync = self.k
 
+    cdef void _time_sync(self, double t_sent) noexcept nogil:
+        """How late this substep's SYNC went out behind the substep grid (the devices sample
+        on its arrival; the observer moves the encoder samples back to the grid by it).
+        The grid's origin is the earliest t - k h seen: the loop's wake-up is never early,
+        so it converges on the loop's schedule plus its smallest latency within cycles."""
+        cdef double base = t_sent - self.k * self.substep_s
+        cdef double late
+        if self.k < self.k_origin or not (base >= self.sync_origin_s):
+            self.sync_origin_s = base      # the first SYNC, an earlier one, or a new run (k back)
+        self.k_origin = self.k
+        late = base - self.sync_origin_s
+        if late > self.sync_late_max_s:
+            self.sync_late_max_s = late
+        if late > SYNC_LATE_REPORT_S:
+            self.sync_late_count += 1
+        self.syncs_timed += 1
+        # beyond a substep the loop overran: the catch-up predicts that substep, and a
+        # correction along the velocity is no longer small
+        self.meas.sample_late_s = late if late < self.substep_s else self.substep_s
+
     cdef void _send_sync_k(self, long k) noexcept nogil:
         cdef uint8_t out[CODEC_MAX_DLC]
         cdef int n = self.codec.msgs[self.codec.i_sync].dlc
@@ -535,6 +566,7 @@ cdef class ControllerNode:
         # substep (each answer arriving after the wait stood in for the next one)
         self._drain_io(NULL, 0, &none)
         self._send_sync()
+        self._time_sync(_mono_s())
         # the devices answer a SYNC within a few hundred microseconds: wait for this
         # SYNC's process data up to answer_timeout_s, then go on with what arrived
         # (a late frame is used in the next substep; the safety chain sees the gap).
@@ -743,7 +775,7 @@ cdef class ControllerNode:
                 "p_a_pa": [self.meas.p_a_pa[j] for j in range(3)],
                 "p_b_pa": [self.meas.p_b_pa[j] for j in range(3)],
                 "strain": [self.meas.strain[0], self.meas.strain[1]],
-                "fresh_mask": int(self.meas.fresh_mask)}
+                "fresh_mask": int(self.meas.fresh_mask), "sample_late_s": self.meas.sample_late_s}
 
     def lockstep_substep(self, double timeout_s=2.0):
         """SYNC, wait for this SYNC's answers, step, send the setpoints."""
@@ -851,6 +883,10 @@ cdef class ControllerNode:
                 "frames_rejected": int(self.frames_rejected), "missing_frames": int(self.missing_frames),
                 "late_frames": int(self.late_frames), "catchup_syncs": int(self.catchup_syncs),
                 "catchup_substeps": int(self.catchup_substeps),
+                # real time: how late the SYNCs went out behind the substep grid (the
+                # observer compensates the encoder samples by it: docs/control.md)
+                "sync_late": {"timed": int(self.syncs_timed), "max_us": round(self.sync_late_max_s * 1e6, 1),
+                              "over_100us": int(self.sync_late_count)},
                 "rejected_by_reason": counts, "io_path": self.io_path,
                 "frame_io": self.io.counters() if self.io is not None else None}
 

@@ -343,7 +343,8 @@ def _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, pro
                            "strain": m.strain, "fresh_mask": fresh}, k)
             k_active = k
         if k_active >= 0:
-            st = ctrl.step_arrays(m.joint_pos_rad, m.p_a_pa, m.p_b_pa, m.strain, fresh, cur)
+            st = ctrl.step_arrays(m.joint_pos_rad, m.p_a_pa, m.p_b_pa, m.strain, fresh, cur, None,
+                                  0.0 if lateness is None else float(lateness[k]))
             status_any |= st
             out.status[k] = st
             ctrl.diag_into(out.diag[k])

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 def record_closed_loop(ctrl, cfg, duration_s=0.3, scenario=None, plant_params=None, shadows=(),
-                       keep_diag=True, sensors=None):
+                       keep_diag=True, sensors=None, sample_late_s=None):
     """Run ``ctrl`` around the plant the way hil.closed_loop.run_direct does and record
     every substep: the measurement the controller saw (pos, pa, pb, strain, fresh), its
     currents, status and diagnostics, the true SRS lumped disturbance x3_true, the true
@@ -16,6 +16,8 @@ def record_closed_loop(ctrl, cfg, duration_s=0.3, scenario=None, plant_params=No
     currents/statuses/diagnostics are recorded too.
 
     The first measurement (substep 0) is the one given to activate(); ``meas0`` holds it.
+    ``sample_late_s[k]``: the SYNC lateness the controllers are told at substep k (the
+    sensors still sample on the grid: an input test of the compensation, e.g. the twin's).
     """
     from .closed_loop import SensorModel, ValveAmplifiers
     from .plant.model import Plant
@@ -69,12 +71,14 @@ def record_closed_loop(ctrl, cfg, duration_s=0.3, scenario=None, plant_params=No
         rec["pos"][k], rec["pa"][k], rec["pb"][k] = sensors.pos, sensors.pa, sensors.pb
         rec["strain"][k] = sensors.strain
         rec["fresh"][k] = fresh
-        rec["status"][k] = ctrl.step_arrays(sensors.pos, sensors.pa, sensors.pb, sensors.strain, fresh, cur)
+        late = 0.0 if sample_late_s is None else float(sample_late_s[k])
+        rec["status"][k] = ctrl.step_arrays(sensors.pos, sensors.pa, sensors.pb, sensors.strain, fresh, cur, None, late)
         ctrl.diag_into(dbuf)
         if keep_diag:
             rec["diag"][k] = dbuf
         for i, s in enumerate(shadows):
-            rec["shadow_status"][i][k] = s.step_arrays(sensors.pos, sensors.pa, sensors.pb, sensors.strain, fresh, scur)
+            rec["shadow_status"][i][k] = s.step_arrays(sensors.pos, sensors.pa, sensors.pb, sensors.strain, fresh, scur,
+                                                        None, late)
             rec["shadow_current"][i][k] = scur
             if keep_diag:
                 s.diag_into(rec["shadow_diag"][i][k])

@@ -102,6 +102,8 @@ FIELDS = [
     P("beso.deficit_omega_rad_s", 60.0, "rad/s", "bandwidth at which the SRS law compensates the torque-loop deficit"),
     S("beso.form", "position3", BESO_FORMS,
       "position3: third-order ESO on the encoder position, torque units; paper: eq. 40 on the velocity"),
+    B("beso.sample_time_compensation", True, "an encoder sample whose SYNC went out late (the loop's "
+      "wake-up) is moved back to its substep's grid time along the observer's velocity (docs/control.md)"),
     P("beso.theta", 0.5, "1", "eq. 40 correction weight (paper form only)", hi=100.0),
     S("beso.velocity_input", "encoder_difference", VELOCITY_INPUTS,
       "paper form: the velocity it observes (the arm's encoders give positions only)"),

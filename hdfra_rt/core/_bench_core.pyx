@@ -3,7 +3,7 @@
 called the way the loop calls it (cimported, nogil, no Python object in the loop) on a
 recorded measurement sequence, time-stamped with CLOCK_MONOTONIC before every call."""
 from libc.stdint cimport int64_t
-from libc.stdlib cimport malloc, free
+from libc.stdlib cimport calloc, free
 from libc.string cimport memset
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
@@ -39,7 +39,7 @@ def time_substeps(Controller ctrl, const double[:, ::1] pos, const double[:, ::1
     cdef bint keep = out_current is not None
     if keep and (out_current.shape[0] < n or out_current.shape[1] < 3):
         raise ValueError("time_substeps: out_current must be (n, 3)")
-    cdef Measurement* ms = <Measurement*>malloc(n * sizeof(Measurement))
+    cdef Measurement* ms = <Measurement*>calloc(n, sizeof(Measurement))   # zeroed: every field defined
     if ms == NULL:
         raise MemoryError()
     cdef Command c

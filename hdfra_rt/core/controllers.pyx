@@ -238,7 +238,8 @@ cdef class Controller:
         return np.array([c.valve_current_a[0], c.valve_current_a[1], c.valve_current_a[2]]), status
 
     def step_arrays(self, double[::1] pos, double[::1] pa, double[::1] pb, double[::1] strain,
-                    unsigned int fresh_mask, double[::1] out_current, double[::1] vel=None):
+                    unsigned int fresh_mask, double[::1] out_current, double[::1] vel=None,
+                    double sample_late_s=0.0):
         """Allocation-free substep for the in-process harness; returns the status.
         vel: measured joint velocities (only the paper's BESO with velocity_input =
         measured reads them; the arm's encoders give positions)."""
@@ -254,6 +255,7 @@ cdef class Controller:
         m.strain[0] = strain[0]
         m.strain[1] = strain[1]
         m.fresh_mask = fresh_mask
+        m.sample_late_s = sample_late_s
         with nogil:
             status = self.substep(&m, &c)
         for j in range(3):
@@ -292,6 +294,7 @@ cdef void _fill_measurement(Measurement* m, object d) except *:
     m.strain[0] = strain[0]
     m.strain[1] = strain[1]
     m.fresh_mask = d.get("fresh_mask", FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS)
+    m.sample_late_s = d.get("sample_late_s", 0.0)
 
 
 # ======================================================================= CC
@@ -348,6 +351,8 @@ cdef class CompositeController(Controller):
     cdef bint have_press
     cdef bint use_smo_state
     cdef bint predict_age
+    cdef bint late_comp            # encoder samples moved back to the grid by the SYNC's lateness
+    cdef double pos_c[3]           # this substep's encoder positions at the grid time (rad)
     cdef int law_kind              # 0: AFTSM-ADRC (CC), 1: NLSEF (conventional ADRC)
     cdef bint eso_torque_frame     # disturbance estimated in torque units (CC) or accelerations
     cdef NLSEFParams nlp
@@ -445,6 +450,7 @@ cdef class CompositeController(Controller):
         self.vel_ref_weight = v["fhs.velocity_feedforward_weight"]
         self.use_smo_state = v["fhs.use_observer_state"]
         self.predict_age = v["fhs.predict_sample_age"]
+        self.late_comp = v["beso.sample_time_compensation"]
         self.dh_ff = v["fhs.disturbance_feedforward"]
         eq15_c = build_nominal(cfg)["eq15_c"]
         for j in range(3):
@@ -652,7 +658,7 @@ cdef class CompositeController(Controller):
                 self.x3_law[j] = self.x3_hat[j]
         for j in range(3):
             fresh = _joint_fresh(m.fresh_mask, FRESH_ENCODERS, FRESH_ENC_J1, j)
-            e = self.diag.xd[j] - (m.joint_pos_rad[j] if fresh else self.eso.z1[j])
+            e = self.diag.xd[j] - (self.pos_c[j] if fresh else self.eso.z1[j])
             edot = self.diag.xd_dot[j] - self.eso.z2[j]
             if self.law_kind == 0:
                 aftsm_step(&self.ap, &self.ast[j], e, edot, self.diag.xd_ddot[j], self.x3_law[j])
@@ -908,6 +914,12 @@ cdef class CompositeController(Controller):
         for j in range(3):
             fresh[j] = _joint_fresh(m.fresh_mask, FRESH_ENCODERS, FRESH_ENC_J1, j)
             any_fresh |= fresh[j]
+            # the encoders sampled when the SYNC arrived: a late SYNC (the loop woke late)
+            # is a sample of a later time; moved back along the observer's velocity, the
+            # sample is the grid time's, which the reference and the observer count in
+            self.pos_c[j] = m.joint_pos_rad[j]
+            if self.late_comp and m.sample_late_s != 0.0:
+                self.pos_c[j] -= m.sample_late_s * self.eso.z2[j]
         if any_fresh and self.diag.t_s > self.t_enc:
             update = True
         elif j_in_cycle == self.sch.srs_substep and self.diag.t_s > self.t_enc:
@@ -923,7 +935,7 @@ cdef class CompositeController(Controller):
             if self.beso_paper:
                 self._beso_update_paper(m, fresh, self.diag.t_s - self.t_enc, self.diag.t_s)
             else:
-                self._beso_update(m.joint_pos_rad, fresh, self.diag.t_s - self.t_enc)
+                self._beso_update(self.pos_c, fresh, self.diag.t_s - self.t_enc)
             self.t_enc = self.diag.t_s
         if j_in_cycle == self.sch.srs_substep or not self.have_srs:
             status |= self._srs_step(m)

@@ -308,11 +308,12 @@ def matvec3(A, x):
 class Meas:
     """The fields of the C Measurement the controllers read."""
 
-    __slots__ = ("pos", "pa", "pb", "strain", "fresh", "vel")
+    __slots__ = ("pos", "pa", "pb", "strain", "fresh", "vel", "late")
 
-    def __init__(self, pos, pa, pb, strain, fresh, vel=None):
+    def __init__(self, pos, pa, pb, strain, fresh, vel=None, late=0.0):
         self.pos, self.pa, self.pb, self.strain, self.fresh = pos, pa, pb, strain, fresh
         self.vel = vel if vel is not None else [0.0, 0.0, 0.0]
+        self.late = float(late)                  # Measurement.sample_late_s
 
     @classmethod
     def from_dict(cls, d):
@@ -321,7 +322,7 @@ class Meas:
         return cls([float(d["joint_pos_rad"][j]) for j in range(3)], [float(d["p_a_pa"][j]) for j in range(3)],
                    [float(d["p_b_pa"][j]) for j in range(3)], [float(strain[0]), float(strain[1])],
                    int(d.get("fresh_mask", FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS)),
-                   [float(vel[j]) for j in range(3)])
+                   [float(vel[j]) for j in range(3)], float(d.get("sample_late_s", 0.0)))
 
     def finite(self):
         for j in range(3):
@@ -491,13 +492,13 @@ class PyController:
         status = self.substep(Meas.from_dict(measurement), out)
         return np.array(out), status
 
-    def step_arrays(self, pos, pa, pb, strain, fresh_mask, out_current, vel=None):
+    def step_arrays(self, pos, pa, pb, strain, fresh_mask, out_current, vel=None, sample_late_s=0.0):
         """Substep on arrays (the compiled signature); writes out_current, returns the status.
         vel: measured joint velocities (only the paper's BESO with velocity_input =
         measured reads them; the arm's encoders give positions)."""
         out = [0.0, 0.0, 0.0]
         m = Meas(_as_floats(pos, 3), _as_floats(pa, 3), _as_floats(pb, 3), _as_floats(strain, 2), int(fresh_mask),
-                 None if vel is None else _as_floats(vel, 3))
+                 None if vel is None else _as_floats(vel, 3), sample_late_s)
         status = self.substep(m, out)
         out_current[0], out_current[1], out_current[2] = out
         return status
@@ -598,6 +599,8 @@ class PyCompositeController(PyController):
         self.vel_ref_weight = float(v["fhs.velocity_feedforward_weight"])
         self.use_smo_state = bool(v["fhs.use_observer_state"])
         self.predict_age = bool(v["fhs.predict_sample_age"])
+        self.late_comp = bool(v["beso.sample_time_compensation"])
+        self.pos_c = [0.0, 0.0, 0.0]
         self.dh_ff = bool(v["fhs.disturbance_feedforward"])
         per_unit = v["fhs.torque_unit"] == "per_unit"
         self.scale = [self.nom.act[j].torque_scale_nm if per_unit else 1.0 for j in range(3)]
@@ -785,7 +788,7 @@ class PyCompositeController(PyController):
         nu = [0.0] * 3
         for j in range(3):
             fresh = _joint_fresh(m.fresh, FRESH_ENCODERS, FRESH_ENC_J1, j)
-            e = d.xd[j] - (m.pos[j] if fresh else self.z1[j])
+            e = d.xd[j] - (self.pos_c[j] if fresh else self.z1[j])
             edot = d.xd_dot[j] - self.z2[j]
             if self.law_kind == 0:
                 a = self.ast[j]
@@ -996,6 +999,9 @@ class PyCompositeController(PyController):
         d = self.diag
         j_in_cycle = self.k_sub % self._substeps
         fresh = [_joint_fresh(m.fresh, FRESH_ENCODERS, FRESH_ENC_J1, j) for j in range(3)]
+        # a late SYNC's sample moved back to the grid time along the observer's velocity
+        self.pos_c = [m.pos[j] - m.late * self.z2[j] if self.late_comp and m.late != 0.0 else m.pos[j]
+                      for j in range(3)]
         update = None
         if any(fresh) and d.t_s > self.t_enc:
             update = fresh
@@ -1005,7 +1011,7 @@ class PyCompositeController(PyController):
             if self.beso_paper:
                 self._beso_update_paper(m, update, d.t_s - self.t_enc, d.t_s)
             else:
-                self._beso_update(m.pos, update, d.t_s - self.t_enc)
+                self._beso_update(self.pos_c, update, d.t_s - self.t_enc)
             self.t_enc = d.t_s
         if j_in_cycle == self.srs_substep or not self.have_srs:
             status |= self._srs_step(m)

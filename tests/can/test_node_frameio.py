@@ -369,3 +369,31 @@ def test_the_substeps_an_overrun_skipped_are_stepped_without_a_sample():
             bus.shutdown()
             dev.shutdown()
     assert np.array_equal(currents["overrun"], currents["answers lost"]), currents
+
+
+def test_the_node_times_each_sync_against_the_substep_grid(pair):
+    """The devices sample when the SYNC arrives, so a SYNC the loop sent late is a sample
+    of a later time: the node tells the controller how late (Measurement.sample_late_s),
+    measured from the earliest send time seen on the grid. A new run (the substep count
+    back at 0) starts a new grid instead of reading as a huge lateness."""
+    bus, dev, codec = pair
+    node = make_node(bus, codec)
+    node.open_io()
+    node.answer_timeout_s = 0.0
+    h = CFG.substep_s
+    t0 = time.monotonic()
+
+    def substep_at(k, extra_s=0.0):
+        while time.monotonic() < t0 + k * h + extra_s:
+            pass
+        node.io_and_step(k % CFG.substeps, k // CFG.substeps, k * h)
+        return node._meas_dict()["sample_late_s"]
+
+    on_time = [substep_at(k) for k in range(5)]
+    late = substep_at(5, extra_s=0.4e-3)
+    assert on_time[0] == 0.0 and min(on_time) >= 0.0
+    assert 0.35e-3 <= late <= h, (on_time, late)          # clamped at a substep (an overrun)
+    stats = node.bus_stats()["sync_late"]
+    assert stats["timed"] == 6 and stats["max_us"] >= 350.0 and stats["over_100us"] >= 1
+    time.sleep(0.05)
+    assert substep_at(0, extra_s=0.06) == 0.0               # a new run: a new grid

@@ -198,6 +198,29 @@ def test_closed_loop_twin(case):
         _assert_close(k, dcomp[k], dpy[k])
 
 
+@pytest.mark.parametrize("name", ["cc", "adrc"])
+def test_sample_time_compensation_twin(name):
+    """SYNCs told late by up to 0.8 ms (encoders every substep, so every law step sees one):
+    the twin moves the samples back to the grid as the compiled controller does, and the
+    compensation really acts (the currents differ from the run told nothing)."""
+    from hil.closed_loop import SensorModel
+
+    cfg = load_controller_config()
+    late = np.random.default_rng(5).uniform(0.0, 0.8e-3, 300)
+    sensors = dict(substeps=cfg.substeps, gauge_positions_m=tuple(cfg["nominal.gauge_positions_m"]),
+                   encoder_every=1, encoder_phase=0)
+    comp, py = C.make_controller(name, cfg), P.make_py_controller(name, cfg)
+    rec = record_closed_loop(comp, cfg, duration_s=0.3, shadows=(py,), sensors=SensorModel(**sensors),
+                             sample_late_s=late)
+    _assert_close("current", rec["current"], rec["shadow_current"][0])
+    for key in KEY_DIAG:
+        s = C.diag_slices()[key]
+        _assert_close(key, rec["diag"][:, s], rec["shadow_diag"][0][:, s])
+    told_nothing = record_closed_loop(C.make_controller(name, cfg), cfg, duration_s=0.3,
+                                      sensors=SensorModel(**sensors))
+    assert np.max(np.abs(rec["current"] - told_nothing["current"])) > 1e-4
+
+
 class _Tandem:
     """The compiled controller in the loop, its twin fed the very same measurements."""
 
@@ -213,10 +236,10 @@ class _Tandem:
         self.comp.activate(meas, k0)
         self.py.activate(meas, k0)
 
-    def step_arrays(self, pos, pa, pb, strain, fresh, out, vel=None):
-        status = self.comp.step_arrays(pos, pa, pb, strain, fresh, out, vel)
+    def step_arrays(self, pos, pa, pb, strain, fresh, out, vel=None, sample_late_s=0.0):
+        status = self.comp.step_arrays(pos, pa, pb, strain, fresh, out, vel, sample_late_s)
         shadow = np.zeros(3)
-        shadow_status = self.py.step_arrays(pos, pa, pb, strain, fresh, shadow, vel)
+        shadow_status = self.py.step_arrays(pos, pa, pb, strain, fresh, shadow, vel, sample_late_s)
         dc, dp = np.zeros(C.DIAG_SIZE), np.zeros(C.DIAG_SIZE)
         self.comp.diag_into(dc)
         self.py.diag_into(dp)

@@ -121,3 +121,21 @@ def test_the_sampling_jitter_is_measured_against_the_grid_without_its_offset():
     j = sample_jitter_us(grid_offsets(t, k, H))
     assert j["p50"] == pytest.approx(0.0, abs=1e-3) and j["max"] == pytest.approx(40.0, rel=1e-6)
     assert sample_jitter_us(grid_offsets(t[:5], k[:5], H)) is None
+
+
+@pytest.mark.parametrize("jitter", ["sync-jitter:100us", "sync-jitter:measured"])
+def test_late_sync_samples_moved_back_to_the_grid_keep_the_on_time_trajectory(jitter):
+    """The devices sample when a SYNC arrives; told each SYNC's lateness, the observer moves
+    the encoder samples back to the grid time along its velocity estimate
+    (beso.sample_time_compensation). The arm then follows the on-time run's trajectory
+    more closely than when a late sample is taken for the grid time's, on every joint."""
+    sc = get_scenario("paper-nominal")
+    on_time = run_direct("cc", sc, ctrl_cfg=CIA, duration_s=4.0)
+    settled = on_time.t >= 1.0
+    dev = {}
+    for comp in (True, False):
+        cfg = load_controller_config(None, {"bus.profile": "cia", "beso.sample_time_compensation": comp})
+        res = run_direct("cc", sc, ctrl_cfg=cfg, duration_s=4.0, faults=[jitter])
+        dev[comp] = np.sqrt(np.mean((res.gamma[settled] - on_time.gamma[settled]) ** 2, axis=0))
+    assert np.all(dev[True] < dev[False]), dev
+    assert np.all(dev[True][1:] < 0.7 * dev[False][1:]), dev          # joints 2-3: most of it gone
