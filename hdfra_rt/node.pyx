@@ -35,7 +35,8 @@ from libc.string cimport memset
 from libc.math cimport isfinite, NAN
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
-from hdfra_rt.io_types cimport Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
+from hdfra_rt.io_types cimport Measurement, Command, FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS, \
+    FRESH_ENC_J1, FRESH_ENC_J2, FRESH_ENC_J3
 from hdfra_rt.can.codec cimport ControllerCodec, RX_OK, CODEC_MAX_DLC, CODEC_MAX_TX, S_CONTROL_WORD
 from hdfra_rt.core.controllers cimport Controller
 from hdfra_rt.safety.supervisor cimport Supervisor, SAFETY_TRIPPED
@@ -103,6 +104,8 @@ cdef class ControllerNode:
     cdef readonly double sync_late_max_s   # the latest SYNC behind the grid (real time)
     cdef readonly long sync_late_count     # SYNCs sent more than SYNC_LATE_REPORT_S late
     cdef readonly long syncs_timed
+    cdef double sync_late_last_s  # the last SYNC's lateness (s, clamped at a substep)
+    cdef readonly long late_encoder_samples   # substeps run on encoder answers one SYNC late
     cdef readonly long catchup_substeps    # controller steps run late for them
     cdef int sync_grace           # how late the oldest catch-up SYNC went out (substeps)
     cdef long k_grace             # the substep that sent them (-1: none)
@@ -474,6 +477,7 @@ cdef class ControllerNode:
         # beyond a substep the loop overran: the catch-up predicts that substep, and a
         # correction along the velocity is no longer small
         self.meas.sample_late_s = late if late < self.substep_s else self.substep_s
+        self.sync_late_last_s = self.meas.sample_late_s
 
     cdef void _send_sync_k(self, long k) noexcept nogil:
         cdef uint8_t out[CODEC_MAX_DLC]
@@ -564,7 +568,14 @@ cdef class ControllerNode:
         # in the wait, a late frame satisfied its id, the wait ended before that id's
         # fresh answer, and the controller ran one substep behind on it, substep after
         # substep (each answer arriving after the wait stood in for the next one)
+        cdef uint32_t enc_frames = FRESH_ENC_J1 | FRESH_ENC_J2 | FRESH_ENC_J3
+        cdef uint32_t late_enc
+        cdef double late_prev = self.sync_late_last_s
         self._drain_io(NULL, 0, &none)
+        # encoder answers taken here answer an earlier SYNC: held apart, so that this
+        # SYNC's own answers are seen to come (or not)
+        late_enc = self.meas.fresh_mask & (enc_frames | FRESH_ENCODERS)
+        self.meas.fresh_mask &= ~(enc_frames | FRESH_ENCODERS)
         self._send_sync()
         self._time_sync(_mono_s())
         # the devices answer a SYNC within a few hundred microseconds: wait for this
@@ -574,6 +585,13 @@ cdef class ControllerNode:
         if self.t_trip < 0:
             self._wait_substep(self.answer_timeout_s, False, -1.0)
         self._drain_io(NULL, 0, &none)
+        if late_enc and (self.meas.fresh_mask & enc_frames) == 0:
+            # none of this SYNC's encoder answers came: the late ones are the samples, of
+            # the previous SYNC's time (taken for this substep's, at 1-2 rad/s they were
+            # 1-2 mrad off, and the observer's correction carried that into the law)
+            self.meas.fresh_mask |= late_enc
+            self.meas.sample_late_s = late_prev - self.substep_s
+            self.late_encoder_samples += 1
 
     def drain(self, int max_frames=256):
         """Take every frame that has arrived (max_frames: kept for callers; the FrameIO
@@ -886,7 +904,8 @@ cdef class ControllerNode:
                 # real time: how late the SYNCs went out behind the substep grid (the
                 # observer compensates the encoder samples by it: docs/control.md)
                 "sync_late": {"timed": int(self.syncs_timed), "max_us": round(self.sync_late_max_s * 1e6, 1),
-                              "over_100us": int(self.sync_late_count)},
+                              "over_100us": int(self.sync_late_count),
+                              "late_encoder_samples": int(self.late_encoder_samples)},
                 "rejected_by_reason": counts, "io_path": self.io_path,
                 "frame_io": self.io.counters() if self.io is not None else None}
 

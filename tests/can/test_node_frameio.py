@@ -397,3 +397,67 @@ def test_the_node_times_each_sync_against_the_substep_grid(pair):
     assert stats["timed"] == 6 and stats["max_us"] >= 350.0 and stats["over_100us"] >= 1
     time.sleep(0.05)
     assert substep_at(0, extra_s=0.06) == 0.0               # a new run: a new grid
+
+
+def _encoder_frames(counts: int) -> list[can.Message]:
+    out = []
+    for j in (1, 2, 3):
+        ref = PROFILE.require("encoder.position", joint=j)
+        msg = PROFILE.db.get_message_by_name(ref.message)
+        values = {s.name: 0 for s in msg.signals}
+        values[ref.signal] = counts
+        data = Codec(PROFILE, node=msg.senders[0]).encode(ref.message, values)
+        out.append(can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False))
+    return out
+
+
+@pytest.mark.parametrize("fresh_after_sync", [False, True])
+def test_encoder_answers_one_sync_late_are_samples_of_the_previous_sync(pair, fresh_after_sync):
+    """Encoder answers queued before this substep's SYNC answer the previous one. When this
+    SYNC brings none of its own, they are this substep's encoder samples, of a time one
+    substep earlier (sample_late_s = the previous SYNC's lateness - h); when it does, its
+    own answers are the samples, at its own lateness."""
+    import threading
+
+    bus, dev, codec = pair
+    node = make_node(bus, codec)
+    node.open_io()
+    node.answer_timeout_s = 0.02 if fresh_after_sync else 0.0
+    h = CFG.substep_s
+    late_counts, own_counts = 1000, 2000
+
+    def rad(counts):                              # as the controller's codec reads the frame
+        from hdfra_rt.can.codec import MeasurementBuffer
+
+        buf = MeasurementBuffer()
+        m = _encoder_frames(counts)[0]
+        codec.decode_to(buf, m.arbitration_id, bytes(m.data))
+        return buf.as_dict()["joint_pos_rad"][0]
+
+    assert rad(late_counts) != rad(own_counts)
+    node.io_and_step(0, 0, 0.0)                   # the grid's origin
+    for m in _encoder_frames(late_counts):
+        dev.send(m)                               # answers to SYNC 0, arriving late
+    time.sleep(0.01)
+
+    def devices():
+        while (m := dev.recv(2.0)) is not None and m.arbitration_id != codec.sync_id:
+            pass
+        for m in _encoder_frames(own_counts):
+            dev.send(m)
+
+    answering = threading.Thread(target=devices)
+    if fresh_after_sync:
+        answering.start()
+    node.io_and_step(1, 0, 1 * h)
+    if fresh_after_sync:
+        answering.join(5.0)
+    meas = node._meas_dict()
+    if fresh_after_sync:
+        assert meas["joint_pos_rad"][0] == pytest.approx(rad(own_counts))
+        assert 0.0 <= meas["sample_late_s"] <= h
+        assert node.bus_stats()["sync_late"]["late_encoder_samples"] == 0
+    else:
+        assert meas["joint_pos_rad"][0] == pytest.approx(rad(late_counts))
+        assert -h <= meas["sample_late_s"] <= 0.0
+        assert node.bus_stats()["sync_late"]["late_encoder_samples"] == 1
