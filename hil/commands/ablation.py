@@ -55,7 +55,7 @@ ROWS = (
         {"fhs.use_observer_state": True}),
     Row("ismc_torque_predicted", "ISMC on the torque sample as it is (1 ms old every other substep)",
         "predicted over its age by the SMO's model (fhs.predict_sample_age)", {"fhs.predict_sample_age": True}),
-    Row("sample_time_compensation_off", "encoder samples moved back to the grid by their SYNC's lateness (ours)",
+    Row("sample_time_comp_off", "encoder samples moved back to the grid by their SYNC's lateness (ours)",
         "off: a late SYNC's sample taken for the grid time's (no effect on ideal timing: try --fault sync-jitter)",
         {"beso.sample_time_compensation": False}),
     Row("td_paper", "TD with the analytic v', v'' (ours)", "paper's form: eq. 35 on the reference position alone",
