@@ -19,6 +19,8 @@ from typing import Iterable
 import can
 import numpy as np
 
+from .canframe import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG
+
 
 class CaptureWriter:
     def __init__(self, path: str | os.PathLike, channel: str = "vcan0"):
@@ -74,8 +76,6 @@ def write_capture(path: str | os.PathLike, frames: Iterable, channel: str = "vca
                 w.write_frame(fid, data, ts)
         return w.frames
 
-
-CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
 
 _SPECIAL_FLAGS = CAN_RTR_FLAG | CAN_ERR_FLAG
 

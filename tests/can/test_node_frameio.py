@@ -39,13 +39,19 @@ def make_node(bus, codec):
                           codec)
 
 
-def pressure_frame(pa_pa: float) -> can.Message:
-    ref = PROFILE.require("pressure.a", joint=1)
+def role_frame(role: str, value: float, **joint) -> can.Message:
+    """The device frame carrying ``role`` (of ``joint=j`` where it has one) at ``value``,
+    every other signal 0 (status OK)."""
+    ref = PROFILE.require(role, **joint)
     msg = PROFILE.db.get_message_by_name(ref.message)
     values = {s.name: 0 for s in msg.signals}
-    values[ref.signal] = pa_pa
+    values[ref.signal] = value
     data = Codec(PROFILE, node=msg.senders[0]).encode(ref.message, values)
     return can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False)
+
+
+def pressure_frame(pa_pa: float) -> can.Message:
+    return role_frame("pressure.a", pa_pa, joint=1)
 
 
 def frames_heard(dev, quiet_s=0.05) -> list[int]:
@@ -242,19 +248,15 @@ def _every_measurement_frame() -> list[can.Message]:
     """One frame of every encoder, pressure and strain TPDO, mid-range values."""
     out = []
     for role in ("encoder.position", "pressure.a", "pressure.b", "strain.gauge1", "strain.gauge2"):
+        value = 1.0e6 if role.startswith("pressure") else 0.0
         for j in (1, 2, 3):
             try:
-                ref = PROFILE.require(role, joint=j)
+                out.append(role_frame(role, value, joint=j))
             except Exception:  # noqa: BLE001 - strain roles have no joint
                 try:
-                    ref = PROFILE.require(role)
+                    out.append(role_frame(role, value))
                 except Exception:  # noqa: BLE001
                     continue
-            msg = PROFILE.db.get_message_by_name(ref.message)
-            values = {s.name: 0 for s in msg.signals}           # status 0 = OK
-            values[ref.signal] = 1.0e6 if role.startswith("pressure") else 0.0
-            data = Codec(PROFILE, node=msg.senders[0]).encode(ref.message, values)
-            out.append(can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False))
     return list({m.arbitration_id: m for m in out}.values())
 
 
@@ -400,15 +402,7 @@ def test_the_node_times_each_sync_against_the_substep_grid(pair):
 
 
 def _encoder_frames(counts: int) -> list[can.Message]:
-    out = []
-    for j in (1, 2, 3):
-        ref = PROFILE.require("encoder.position", joint=j)
-        msg = PROFILE.db.get_message_by_name(ref.message)
-        values = {s.name: 0 for s in msg.signals}
-        values[ref.signal] = counts
-        data = Codec(PROFILE, node=msg.senders[0]).encode(ref.message, values)
-        out.append(can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False))
-    return out
+    return [role_frame("encoder.position", counts, joint=j) for j in (1, 2, 3)]
 
 
 @pytest.mark.parametrize("fresh_after_sync", [False, True])
