@@ -34,7 +34,7 @@ from hdfra_rt.heartbeat_bridge import start_heartbeat_bridge
 from hdfra_rt.node import ControllerNode
 
 from .closed_loop import RunResult, _result
-from .metrics import grid_offsets, offset_stats_us
+from .metrics import grid_offsets, offset_stats_us, reference_at
 from .plant.params import load_plant_params
 from .plant_sim import PlantSimulator
 from hdfra_rt.reference import reference_table
@@ -389,7 +389,9 @@ def _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mod
     gamma = q[idx, :3]
     modal = q[idx, 3:5]
     k_of = np.clip(k_of, 0, table.shape[0] - 1)
-    gamma_d = table[k_of, :, 0]
+    # each sample against the reference at the instant it was taken (its SYNC's offset
+    # from the grid): a late SYNC is a timing error, the jitter figures report it
+    gamma_d = table[k_of, :, 0] if offsets is None else reference_at(table, t + offsets[1], h)
     # the controller's command and diagnostics at the substep just before each sample
     k_cmd = np.clip(k_of - 1, 0, rec.n - 1)
     current = rec.current[k_cmd]

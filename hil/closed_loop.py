@@ -23,7 +23,7 @@ from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
 from hdfra_rt.io_types_py import (FRESH_ENC_J1, FRESH_ENCODERS, FRESH_PRES_J1, FRESH_PRESSURES,
                                   FRESH_STRAIN_L3, FRESH_STRAINS, FRESH_VALVE_J1)
 
-from .metrics import disturbance_error_ratio, tracking_metrics
+from .metrics import disturbance_error_ratio, reference_at, tracking_metrics
 from .plant.model import Plant
 from .plant.params import PlantParams, load_plant_params
 from .scenarios import Scenario
@@ -237,7 +237,9 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
                                    None if lateness is None else lateness[0])
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     t = np.arange(1, n + 1) * h
-    gamma_d = table[1:n + 1, :, 0]
+    # row k is the plant at SYNC k + 1, which sync-jitter takes late: the reference at that
+    # instant (hil.metrics.reference_at)
+    gamma_d = table[1:n + 1, :, 0] if lateness is None else reference_at(table, t + lateness[0][1:n + 1], h)
     res = _result(controller_name, scenario, ctrl_cfg, duration, "direct", "lockstep", t, out.gamma, gamma_d,
                   out.current, out.diag, out.x3_true, out.modal, out.d_acc, wall, status_any)
     res.status = out.status

@@ -4,7 +4,9 @@ RMSE      sqrt(mean(e^2))                      (true root mean square)
 MAE       mean(|e|)                            (what the paper's printed "RMSE" formula computes)
 IATER     integral |de/dt| dt = total variation of e
 IAOCD     integral |dI/dt| dt = total variation of the valve current
-Error e = gamma - gamma_d against the desired trajectory itself (not the TD output).
+Error e = gamma - gamma_d against the desired trajectory itself (not the TD output), both
+at the instant the plant was sampled: a sample a late SYNC took is compared with the
+reference at its own time (``reference_at``), not at its substep's grid time.
 """
 from __future__ import annotations
 
@@ -33,6 +35,23 @@ def tracking_metrics(t: np.ndarray, gamma: np.ndarray, gamma_d: np.ndarray, curr
         "iaocd_ss": _tv(current[ss]),
     }
     return {k: [float(x) for x in v] for k, v in out.items()}
+
+
+def reference_at(table: np.ndarray, t_s, h: float) -> np.ndarray:
+    """The reference angles (n, 3) at sample times ``t_s`` (s) from the (m, 3, 3) table of
+    [joint][pos, vel, acc] on the grid of ``h`` (hdfra_rt.reference.reference_table):
+    second order from the nearest grid point, so |dt| <= h / 2 and the error is the
+    jerk's, ~ jerk h^3 / 48 (1e-10 rad for the paper's trajectory at h = 1 ms).
+
+    Why: the plant is sampled when a SYNC arrives. A SYNC that leaves 3 ms late (a stalled
+    loop) samples the arm 3 ms further along its path; against the reference of the grid
+    time that reads as the trajectory's travel over those 3 ms (6e-3 rad at 2 rad/s), an
+    error of the timing, not of the tracking."""
+    table = np.asarray(table, dtype=float)
+    t_s = np.asarray(t_s, dtype=float)
+    k = np.clip(np.rint(t_s / h).astype(np.int64), 0, table.shape[0] - 1)
+    dt = (t_s - k * h)[:, None]
+    return table[k, :, 0] + dt * table[k, :, 1] + 0.5 * dt * dt * table[k, :, 2]
 
 
 def lowpass(x: np.ndarray, dt: float, fc_hz: float) -> np.ndarray:

@@ -139,3 +139,64 @@ def test_late_sync_samples_moved_back_to_the_grid_keep_the_on_time_trajectory(ji
         dev[comp] = np.sqrt(np.mean((res.gamma[settled] - on_time.gamma[settled]) ** 2, axis=0))
     assert np.all(dev[True] < dev[False]), dev
     assert np.all(dev[True][1:] < 0.7 * dev[False][1:]), dev          # joints 2-3: most of it gone
+
+
+# ----------------------------------------------------------------------------- metrics
+# The tracking error of a sample is the arm at the instant it was sampled minus the
+# reference at that same instant: a late SYNC is a timing error (the jitter figures say
+# so), not a tracking error.
+
+def _paper_reference(t):
+    t = np.asarray(t, dtype=float)
+    return np.stack([np.cos(2 * t), 0.8 * np.sin(1.5 * t), 0.3 * np.sin(1.2 * t)], axis=1)
+
+
+def test_the_reference_between_grid_points_is_the_trajectory_itself():
+    from hdfra_rt.reference import reference_table
+    from hil.metrics import reference_at
+
+    table = reference_table(get_scenario("paper-nominal", 0).trajectory, 2.0, H)
+    t = np.array([0.0, 0.1234567, 0.5 + 0.49 * H, 1.0 + 0.51 * H, 1.7 + 3e-3])
+    assert np.abs(reference_at(table, t, H) - _paper_reference(t)).max() < 1e-9
+    # on the grid it is the table's own row
+    assert np.array_equal(reference_at(table, np.arange(5) * H, H), table[:5, :, 0])
+
+
+def test_a_real_time_sample_of_an_arm_on_its_reference_has_no_error_however_late_its_sync():
+    from types import SimpleNamespace
+
+    from hdfra_rt.core.diag import DIAG_SIZE
+    from hdfra_rt.reference import reference_table
+    from hil.bus_harness import _metrics_from_truth
+
+    n = 3000
+    scenario = get_scenario("paper-nominal", 0)
+    table = reference_table(scenario.trajectory, n * H + 2 * H, H)
+    k = np.arange(n)
+    late = np.zeros(n)
+    late[1500:1504] = [1.3e-3, 3.05e-3, 2.1e-3, 1.0e-3]   # a stalled loop's SYNCs
+    late[2200] = 300e-6
+    t_plant = 0.8 + k * H + 20e-6 + late      # the plant's clock: its own origin and transit
+    tau = k * H + late
+    q = np.zeros((n, 5))
+    q[:, :3] = _paper_reference(tau)          # the arm exactly on its path, sampled at tau
+    truth = {"t": t_plant, "sync_counter": k % 240 + 1, "q": q, "qd": np.zeros((n, 5))}
+    rec = SimpleNamespace(n=n, current=np.zeros((n, 3)), diag=np.zeros((n, DIAG_SIZE)))
+    res = _metrics_from_truth("cc", scenario, CIA, n * H, "process", "realtime", table, truth, rec,
+                              SimpleNamespace(status_any=0), 1.0, {}, SimpleNamespace(report=dict), None)
+    assert max(res.summary["metrics"]["max_abs_error_ss_rad"]) < 1e-9
+    # against the grid time's reference those samples would read as the path's travel
+    assert np.abs(q[1501, :3] - table[1501, :, 0]).max() > 2e-3
+
+
+def test_a_replayed_late_sync_is_compared_with_the_reference_at_its_own_instant(tmp_path):
+    k = np.arange(1, 2001)
+    late = np.where(k % 7 == 0, 400e-6, 30e-6)
+    path = _offsets_file(tmp_path / "rt.npz", k, late)
+    res = run_direct("cc", get_scenario("paper-nominal", 0), duration_s=2.0, ctrl_cfg=CIA,
+                     faults=[f"sync-jitter:{path}"])
+    lateness, _ = sync_lateness([parse_fault(f"sync-jitter:{path}")], 0, 2000, H)
+    # row i is the plant at SYNC i + 1
+    tau = res.t + lateness[1:]
+    assert np.abs(res.gamma_d - _paper_reference(tau)).max() < 1e-9
+    assert np.abs(res.gamma_d - _paper_reference(res.t)).max() > 1e-4
