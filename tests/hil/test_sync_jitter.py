@@ -147,8 +147,11 @@ def test_late_sync_samples_moved_back_to_the_grid_keep_the_on_time_trajectory(ji
 # so), not a tracking error.
 
 def _paper_reference(t):
+    """The scenario's trajectory expressions evaluated at exactly ``t`` (not from a table)."""
+    from hdfra_rt.reference import Expression
+
     t = np.asarray(t, dtype=float)
-    return np.stack([np.cos(2 * t), 0.8 * np.sin(1.5 * t), 0.3 * np.sin(1.2 * t)], axis=1)
+    return np.stack([Expression(x).evaluate(t) for x in get_scenario("paper-nominal", 0).trajectory], axis=1)
 
 
 def test_the_reference_between_grid_points_is_the_trajectory_itself():
