@@ -4,8 +4,10 @@
 One object for every way the controller meets a bus:
   * lockstep HIL (`run_lockstep`): each substep sends SYNC, waits for exactly the frames
     the schedule says the devices answer with, runs the controller, sends the setpoints;
-  * real time (`io_and_step`, the worker interface of hdfra_rt.rt.loop): the same
-    substep, driven by the loop's absolute deadlines, draining whatever has arrived.
+  * real time (`cycle_worker()`: `NodeWorker`, the loop's compiled worker; `io_and_step`
+    is its Python path): the same substep, driven by the loop's absolute deadlines,
+    draining whatever has arrived. Once the loop has begun and the controller is active
+    and armed, the whole substep runs in C without the GIL (`rt_substep`).
 Which frames it sends when is the bus profile's schedule (its codec and schedule say it:
 hdfra_rt.can.profile): SYNC every substep (with a counter where the profile has one), the
 Command frames (one shared setpoint frame, or each valve's RPDO1 with its control word)
@@ -26,10 +28,12 @@ the CanBus. docs/can.md "Frame I/O".
 """
 import time
 
+cimport cython
+
 import can
 import numpy as np
 
-from libc.stdint cimport uint8_t, uint32_t, uint64_t, int64_t
+from libc.stdint cimport uint8_t, uint16_t, uint32_t, uint64_t, int64_t
 from libc.stdlib cimport malloc, free
 from libc.string cimport memset
 from libc.math cimport isfinite, NAN
@@ -41,6 +45,8 @@ from hdfra_rt.can.codec cimport ControllerCodec, RX_OK, CODEC_MAX_DLC, CODEC_MAX
 from hdfra_rt.core.controllers cimport Controller
 from hdfra_rt.safety.supervisor cimport Supervisor, SAFETY_TRIPPED
 from hdfra_rt.can.frameio cimport FrameIO, CanFrame, FRAMEIO_RX_BATCH
+from hdfra_rt.core.controllers cimport Diagnostics
+from hdfra_rt.rt.loop cimport PyWorkerAdapter, TimingRecord
 
 from .errors import DeviceError
 
@@ -68,6 +74,19 @@ cdef inline double _mono_s() noexcept nogil:
     cdef timespec ts
     clock_gettime(CLOCK_MONOTONIC, &ts)
     return ts.tv_sec + ts.tv_nsec * 1e-9
+
+
+cdef inline int64_t _mono_ns() noexcept nogil:
+    cdef timespec ts
+    clock_gettime(CLOCK_MONOTONIC, &ts)
+    return <int64_t>ts.tv_sec * 1000000000 + ts.tv_nsec
+
+
+cdef inline uint16_t _sat16(long x) noexcept nogil:
+    return 0 if x < 0 else (65535 if x > 65535 else <uint16_t>x)
+
+
+cdef int DIAG_DOUBLES = sizeof(Diagnostics) // sizeof(double)
 
 
 cdef inline int _popcount(uint64_t m) noexcept nogil:
@@ -128,7 +147,16 @@ cdef class ControllerNode:
     cdef readonly int last_status
     cdef readonly int status_any
     cdef uint8_t have_all
-    cdef object on_substep        # optional callback(node) after each substep (logging)
+    cdef object on_substep        # optional callback(node) after each substep (Python: takes the GIL)
+    cdef bint has_on_substep
+    cdef double[:, ::1] log_current   # record_into: the per-substep log, written from C
+    cdef double[:, ::1] log_diag
+    cdef int64_t[::1] log_status
+    cdef long log_n                   # rows of the log (0: no log)
+    cdef readonly long log_k_last     # the last substep logged (-1: none)
+    cdef int hb_operational           # the heartbeat's NMT state code (OPERATIONAL)
+    cdef object deferred_error        # raised under a `with gil:` of the nogil substep
+    cdef bint has_deferred_error
     cdef object diag_buf
     cdef Supervisor safety        # optional supervisor (hdfra_rt.safety), may be None
     cdef public double arm_delay_s  # arm the supervisor this long after activation
@@ -252,6 +280,12 @@ cdef class ControllerNode:
         self.k_active = -1
         self.have_all = 0
         self.on_substep = on_substep
+        self.has_on_substep = on_substep is not None
+        self.log_n = 0
+        self.log_k_last = -1
+        self.hb_operational = self.nmt_state["OPERATIONAL"]
+        self.deferred_error = None
+        self.has_deferred_error = False
         self.safety = None
         self.arm_delay_s = 0.05
         self.t_trip = -1.0
@@ -647,7 +681,7 @@ cdef class ControllerNode:
     # ------------------------------------------------------------------ one substep
     cdef int _after_io(self):
         """Controller step on what arrived, then the setpoints (and periodic frames)."""
-        cdef int status = 0, j
+        cdef int status, j
         cdef bint ready
         if self.k_active < 0:
             ready = True
@@ -658,10 +692,22 @@ cdef class ControllerNode:
             if ready and self.have_all == (FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS):
                 self.ctrl.activate(self._meas_dict(), self.k)
                 self.k_active = self.k
+        with nogil:
+            status = self._step_and_send()
+        self.raise_deferred()
+        if self.on_substep is not None:
+            self.on_substep(self)
+        self.k += 1
+        return status
+
+    cdef int _step_and_send(self) noexcept nogil:
+        """The substep after its I/O, once activation is settled: controller, safety
+        chain, setpoints, heartbeat, the log. The GIL only for what is rare (arming the
+        supervisor, a trip's safe frames)."""
+        cdef int status = 0, j
         if self.k_active >= 0:
-            with nogil:
-                status = self._catch_up()
-                status |= self.ctrl.substep(&self.meas, &self.cmd)
+            status = self._catch_up()
+            status |= self.ctrl.substep(&self.meas, &self.cmd)
         else:
             for j in range(3):
                 self.cmd.valve_current_a[j] = 0.0
@@ -679,13 +725,95 @@ cdef class ControllerNode:
         # consumer time counts from the last one they heard)
         if self.hbd[self.k % self.hyper] or (
                 self.hb_period and self.k - self.k_last_hb >= self.hb_period):
-            self.send_heartbeat()
+            self._send_heartbeat_io()
             self.k_last_hb = self.k
         self.meas.fresh_mask = 0
-        if self.on_substep is not None:
-            self.on_substep(self)
-        self.k += 1
+        if self.log_n > 0:
+            self._log_substep()
         return status
+
+    def raise_deferred(self):
+        """Raise (once) what a `with gil:` block of the nogil substep caught."""
+        if self.has_deferred_error:
+            err, self.deferred_error, self.has_deferred_error = self.deferred_error, None, False
+            raise err
+
+    cdef void _defer(self, exc) noexcept:
+        if not self.has_deferred_error:
+            self.deferred_error = exc
+            self.has_deferred_error = True
+
+    cdef void _send_heartbeat_io(self) noexcept nogil:
+        cdef uint8_t out[CODEC_MAX_DLC]
+        self.codec.encode_heartbeat(<uint8_t>self.hb_operational, out)
+        self._send_io(self.id_heartbeat, out, self.codec.msgs[self.codec.i_heartbeat].dlc)
+
+    @cython.boundscheck(False)
+    @cython.wraparound(False)
+    cdef void _log_substep(self) noexcept nogil:
+        """This substep's row of the log (record_into): the command, the diagnostics, the
+        status. Substeps an overrun skipped sent no command (their catch-up steps ran
+        inside this one): the valves held the last one, and so do their rows."""
+        cdef long k = self.k, r
+        cdef int j
+        cdef const double* d = <const double*>&self.ctrl.diag
+        if k < 0 or k >= self.log_n:
+            return
+        if 0 <= self.log_k_last < k - 1:
+            for r in range(self.log_k_last + 1, k):
+                for j in range(3):
+                    self.log_current[r, j] = self.log_current[self.log_k_last, j]
+                for j in range(DIAG_DOUBLES):
+                    self.log_diag[r, j] = self.log_diag[self.log_k_last, j]
+                self.log_status[r] = self.log_status[self.log_k_last]
+        self.log_k_last = k
+        for j in range(3):
+            self.log_current[k, j] = self.cmd.valve_current_a[j]
+        for j in range(DIAG_DOUBLES):
+            self.log_diag[k, j] = d[j]
+        self.log_status[k] = self.last_status
+
+    def record_into(self, double[:, ::1] current, double[:, ::1] diag, int64_t[::1] status):
+        """Log every substep from now on into these arrays, row = substep (C, no callback:
+        a Python ``on_substep`` would take the GIL every substep). ``diag`` holds the
+        controller's diagnostics (hdfra_rt.core.diag, DIAG_SIZE wide)."""
+        n = current.shape[0]
+        if current.shape[1] < 3 or diag.shape[0] != n or diag.shape[1] < DIAG_DOUBLES or status.shape[0] != n:
+            raise ValueError(f"record_into: rows must agree, current n x 3, diag n x {DIAG_DOUBLES}")
+        self.log_current, self.log_diag, self.log_status = current, diag, status
+        self.log_k_last = -1
+        self.log_n = n
+
+    cdef bint _nogil_ready(self) noexcept nogil:
+        """A real-time substep can run without the GIL: the loop has begun (its first
+        substep counted under the GIL, for the heartbeat bridge), the FrameIO is open, the
+        controller active, the supervisor (if any) armed, and no Python callback."""
+        if self.lockstep or self.has_on_substep or self.substeps_run <= 0 or self.k_active < 0:
+            return False
+        if self.io is None:
+            return False
+        if self.safety is not None and self.safety.s.state == 0:
+            return False
+        return True
+
+    cdef int rt_substep(self, TimingRecord* rec, double t_sched_s) noexcept nogil:
+        """io_and_step's real-time substep in C (NodeWorker): the same steps, no GIL."""
+        cdef long sent0 = self.frames_sent, recv0 = self.frames_received, rej0 = self.frames_rejected
+        self.k = <long>(t_sched_s / self.substep_s + 0.5)
+        self.substeps_run += 1
+        self._rt_io()
+        rec.t_drained_ns = _mono_ns()
+        self._step_and_send()
+        self.k += 1
+        rec.t_done_ns = _mono_ns()
+        rec.frames_sent = _sat16(self.frames_sent - sent0)
+        rec.frames_received = _sat16(self.frames_received - recv0)
+        rec.frames_rejected = _sat16(self.frames_rejected - rej0)
+        return -1 if self.has_deferred_error else 0
+
+    def cycle_worker(self):
+        """This node as a compiled worker of hdfra_rt.rt.loop (what the Runtime runs)."""
+        return NodeWorker(self)
 
     cdef int _catch_up(self) noexcept nogil:
         """The substeps an overrun skipped, stepped without a sample (predict only; a few
@@ -739,54 +867,65 @@ cdef class ControllerNode:
                     self._send_frame_io(i)
         self.k_last_tx = self.k
 
-    cdef void _bus_counters(self, Supervisor sup) noexcept nogil:
+    cdef void _bus_counters(self) noexcept nogil:
         """The supervisor's bus inputs: the CanBus's counts before open_io plus the FrameIO's."""
-        sup.inp.bus_error_frames = self.err_base + self.io.c.rx_error_frames
-        sup.inp.bus_off = self.busoff_base + self.io.c.bus_off
-        sup.inp.error_passive = self.passive_base + self.io.c.error_passive
+        self.safety.inp.bus_error_frames = self.err_base + self.io.c.rx_error_frames
+        self.safety.inp.bus_off = self.busoff_base + self.io.c.bus_off
+        self.safety.inp.error_passive = self.passive_base + self.io.c.error_passive
 
-    cdef void _safety_step(self, int status):
-        cdef Supervisor sup = self.safety
+    cdef void _safety_step(self, int status) noexcept nogil:
         cdef double t = self.k * self.substep_s
         cdef int state
-        self._bus_counters(sup)
-        if sup.s.state == 0 and self.k_active >= 0 \
+        self._bus_counters()
+        if self.safety.s.state == 0 and self.k_active >= 0 \
                 and t - self.k_active * self.substep_s >= self.arm_delay_s:
-            sup.arm(t)
-        sup.inp.t_s = t
-        sup.inp.substep = self.k % 240
-        sup.inp.fresh_mask = self.meas.fresh_mask
-        sup.inp.ctrl_status = status
+            self._arm_supervisor(t)
+        self.safety.inp.t_s = t
+        self.safety.inp.substep = self.k % 240
+        self.safety.inp.fresh_mask = self.meas.fresh_mask
+        self.safety.inp.ctrl_status = status
         # for as long as the window lets an answer take (then they are late by the device)
-        sup.inp.sync_late_substeps = self.sync_grace if 0 <= self.k - self.k_grace <= sup.p.sync_window else 0
-        self._safety_demand(sup)
-        with nogil:
-            state = sup.check(&self.meas, &self.cmd)
+        self.safety.inp.sync_late_substeps = \
+            self.sync_grace if 0 <= self.k - self.k_grace <= self.safety.p.sync_window else 0
+        self._safety_demand()
+        state = self.safety.check(&self.meas, &self.cmd)
         if state == SAFETY_TRIPPED:
-            sup.safe_command(&self.cmd)
+            self.safety.safe_command(&self.cmd)
             if self.t_trip < 0:
                 self.t_trip = t
-                for name, values in sup.safe_frames():
-                    self.send_named(name, values)
+                self._send_safe_frames(True)
             elif self.k % self.substeps == 0:
                 # while tripped: the E-stop and the DISABLED control words again every
                 # major cycle (not NMT: the nodes are stopped already)
-                for name, values in sup.safe_frames():
-                    if self.codec.frame_id(name) != self.id_nmt:
-                        self.send_named(name, values)
+                self._send_safe_frames(False)
 
-    cdef void _safety_demand(self, Supervisor sup):
+    # (the GIL only in these two: a Python local in a nogil function would take it at every exit)
+    cdef void _arm_supervisor(self, double t) noexcept with gil:
+        try:
+            self.safety.arm(t)
+        except BaseException as exc:  # noqa: B036 - raised after the substep
+            self._defer(exc)
+
+    cdef void _send_safe_frames(self, bint with_nmt) noexcept with gil:
+        try:
+            for name, values in self.safety.safe_frames():
+                if with_nmt or self.codec.frame_id(name) != self.id_nmt:
+                    self.send_named(name, values)
+        except BaseException as exc:  # noqa: B036 - raised after the substep
+            self._defer(exc)
+
+    cdef void _safety_demand(self) noexcept nogil:
         """The controller's position demand for the following-error rule: its TD output,
         computed at the latest SRS substep (or at activation)."""
         cdef long lag
         if self.k_active < 0:
-            sup.set_demand(NULL, NULL, 0.0)
+            self.safety.set_demand(NULL, NULL, 0.0)
             return
         lag = (self.k - self.ctrl.sch.srs_substep) % self.substeps
         if lag < 0:
             lag += self.substeps
-        sup.set_demand(self.ctrl.diag.xd, self.ctrl.diag.xd_dot,
-                       max(self.k - lag, self.k_active) * self.substep_s)
+        self.safety.set_demand(self.ctrl.diag.xd, self.ctrl.diag.xd_dot,
+                               max(self.k - lag, self.k_active) * self.substep_s)
 
     def _meas_dict(self):
         return {"joint_pos_rad": [self.meas.joint_pos_rad[j] for j in range(3)],
@@ -928,3 +1067,43 @@ cdef class ControllerNode:
                     "tx_last_errno", "rx_last_errno"):
             out[key] = c[key]
         return out
+
+
+cdef class NodeWorker(PyWorkerAdapter):
+    """A ControllerNode as the loop's compiled worker (``node.cycle_worker()``; the
+    Runtime takes it for any node). Once the loop has begun and the controller is active
+    and armed, every real-time substep runs in C without the GIL (``rt_substep``): the
+    capture and timing-log writers, the heartbeat bridge and the progress line can no
+    longer hold the substep up. Lockstep, the substeps before activation and arming, and a
+    node with a Python ``on_substep`` take the Python path (``io_and_step`` under the GIL,
+    as ``PyWorkerAdapter``). ``python_substeps`` counts those."""
+    cdef ControllerNode node
+    cdef readonly long python_substeps
+    cdef readonly long nogil_substeps
+
+    def __init__(self, ControllerNode node not None):
+        PyWorkerAdapter.__init__(self, node)
+        self.node = node
+        self.python_substeps = 0
+        self.nogil_substeps = 0
+
+    cdef int substep(self, TimingRecord* rec) noexcept nogil:
+        cdef int rc
+        if self.node._nogil_ready():
+            self.nogil_substeps += 1
+            rc = self.node.rt_substep(rec, rec.cycle * self.period_s)
+            if rc < 0:
+                self._take_node_error()
+            return rc
+        self.python_substeps += 1
+        return self._python_substep(rec)
+
+    # (no Python local in substep itself: its exit would take the GIL every substep)
+    cdef int _python_substep(self, TimingRecord* rec) noexcept with gil:
+        return self.call(rec)
+
+    cdef void _take_node_error(self) noexcept with gil:
+        try:
+            self.node.raise_deferred()
+        except BaseException as exc:  # noqa: B036 - the runtime re-raises it
+            self.error = exc

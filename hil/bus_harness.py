@@ -14,6 +14,7 @@ Metrics come from the plant's ground truth, never from what the controller belie
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -46,10 +47,11 @@ TWO_PROCESS_RT_PRIORITY = 80
 
 
 class _Recorder:
-    """Per-substep log of the node's commands and diagnostics (preallocated).
-
-    A substep an overrun skipped sent no command (its catch-up step runs inside the node,
-    without this callback): the valves held the last one, and so does its row."""
+    """Per-substep log of the node's commands and diagnostics (preallocated). The node
+    writes the rows itself, from C (``ControllerNode.record_into``): a Python callback
+    would take the GIL every substep and the real-time substep could no longer run
+    without it. A substep an overrun skipped sent no command (its catch-up step runs
+    inside the next one): the valves held the last one, and so does its row."""
 
     def __init__(self, n: int, progress=None):
         self.n = n
@@ -57,21 +59,29 @@ class _Recorder:
         self.current = np.zeros((n, 3))
         self.diag = np.zeros((n, DIAG_SIZE))
         self.status = np.zeros(n, dtype=np.int64)
-        self.k_last = -1
 
-    def __call__(self, node) -> None:
-        k = node.k
-        if 0 <= k < self.n:
-            if 0 <= self.k_last < k - 1:
-                self.current[self.k_last + 1:k] = self.current[self.k_last]
-                self.diag[self.k_last + 1:k] = self.diag[self.k_last]
-                self.status[self.k_last + 1:k] = self.status[self.k_last]
-            self.k_last = k
-            self.current[k] = node.command_currents
-            node.diag_into(self.diag[k])
-            self.status[k] = node.last_status
-            if self.progress is not None and k % 500 == 0:
-                self.progress(k / self.n)
+    def attach(self, node) -> None:
+        node.record_into(self.current, self.diag, self.status)
+
+    @contextlib.contextmanager
+    def progress_while(self, node, every_s: float = 0.25):
+        """Report progress (node.k / n) from a thread of its own while the loop runs."""
+        if self.progress is None:
+            yield
+            return
+        stop = threading.Event()
+
+        def poll() -> None:
+            while not stop.wait(every_s):
+                self.progress(min(max(node.k, 0), self.n) / self.n)
+
+        th = threading.Thread(target=poll, name="hdfra-hil-progress", daemon=True)
+        th.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            th.join(2.0)
 
 
 def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str = "lockstep",
@@ -173,7 +183,8 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
         argv += ["--bus-profile", profile.name, "--config", bus_toml]
         proc = PlantProcess(argv,
                             rt_priority=_plant_priority(mode, rt_priority)).start()
-    node = ControllerNode(bus, ctrl, schedule, codec, on_substep=rec)
+    node = ControllerNode(bus, ctrl, schedule, codec)
+    rec.attach(node)
     node_box.append(node)
     from hdfra_rt.safety.supervisor import Supervisor
 
@@ -212,8 +223,9 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
         node.lockstep_timeout_s = 2.0 if transport == "virtual" else 30.0
         node.burst_gap_s = 0.005      # a floor: the node adapts it to the machine's speed
         try:
-            timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress,
-                               on_runtime=proc.stop_runtime_on_exit if proc is not None else None)
+            with rec.progress_while(node):
+                timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress,
+                                   on_runtime=proc.stop_runtime_on_exit if proc is not None else None)
         except UserError:
             if proc is not None and proc.exited_early:
                 raise DeviceError(proc.exit_description()) from None
@@ -309,7 +321,7 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_run
     from hdfra_rt.rt.runtime import Runtime
     from hdfra_rt.rt.schedule import Schedule as RtSchedule
 
-    path = timing_log or os.path.join(tempfile.mkdtemp(prefix="hdfra-timing-"), "run.htl")
+    path = timing_log or os.path.join(default_timing_dir(mode), "run.htl")
     if os.path.dirname(path):
         os.makedirs(os.path.dirname(path), exist_ok=True)
     sched = RtSchedule(major_period_ns=int(round(ctrl_cfg.major_period_s * 1e9)), substeps=ctrl_cfg.substeps)
@@ -319,7 +331,8 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_run
     # and waking its sleep), in the main thread only (a campaign worker thread must not take
     # its process's signals). Left to Python, a signal waited for Python bytecode in the main
     # thread, which the compiled substeps may never run: a SIGINT stop hung in CI that way.
-    rt = Runtime(sched, lambda _s: rtloop.PyWorkerAdapter(node), settings=settings, timing_log=path,
+    # the Runtime runs a node as its own compiled worker (real-time substeps without the GIL)
+    rt = Runtime(sched, lambda _s: node, settings=settings, timing_log=path,
                  max_cycles=n, progress=False, clock=clock,
                  install_signals=threading.current_thread() is threading.main_thread())
     if on_runtime is not None:
@@ -330,9 +343,28 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_run
     if result.stop_reason != "done":
         raise UserError(f"the controller loop stopped early: {result.stop_reason}")
     _header, _records, figures = load_and_analyze(path)
+    worker = rt.worker
+    # the substeps the node ran in C without the GIL, and those it ran in Python (lockstep;
+    # in real time the first ones, until the controller is active and the supervisor armed)
+    figures["worker"] = {"nogil_substeps": int(getattr(worker, "nogil_substeps", 0)),
+                         "python_substeps": int(getattr(worker, "python_substeps", 0))}
     figures["log"] = path
     figures["clock"] = "simulated" if mode == "lockstep" else "monotonic"
     return figures
+
+
+RAM_DIR = "/dev/shm"
+
+
+def default_timing_dir(mode: str, ram_dir: str = RAM_DIR) -> str:
+    """A new folder for a run's timing log when none was asked for. In real time it is in
+    RAM (``ram_dir``, where there is one): on a virtual machine the log writer's flushes to
+    its disk stalled the plant's CPU for milliseconds and tripped runs (docs/hil.md, "What
+    stalls the plant"); lockstep does not care."""
+    base = None
+    if mode == "realtime" and os.path.isdir(ram_dir) and os.access(ram_dir, os.W_OK):
+        base = ram_dir
+    return tempfile.mkdtemp(prefix="hdfra-timing-", dir=base)
 
 
 def _raise_for_signal(name: str | None) -> None:

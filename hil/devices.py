@@ -225,6 +225,10 @@ class DeviceSet:
                                for r in (prof.require("valve.setpoint", joint=j + 1) for j in range(3))]
         self.control_words = self.valves[0].control_words
         self.measured = Measured()
+        # the controller's view of each TPDO sent (``measured``, ``SyncResult.fresh``): the
+        # direct transport's measurement. The bus simulator turns it off (its controller
+        # decodes the frames itself): a fifth of the devices' SYNC work in real time
+        self.controller_view = True
         self._currents = np.zeros(3)
         self._observed = None
         self._command_words = [self.control_words.code("DISABLED")] * 3
@@ -471,9 +475,10 @@ class DeviceSet:
             node.publish(node.sample(truth.q[node.joint], t))
         fid, data = node.tpdo_frame()
         pdos.append((fid, data))
-        name = self._measure(fid, data, t)
-        if name is not None:
-            fresh.append(name)
+        if self.controller_view:
+            name = self._measure(fid, data, t)
+            if name is not None:
+                fresh.append(name)
 
     def observe(self, truth: PlantTruth) -> None:
         """The plant state the devices see between samples (SDO reads of the encoder

@@ -21,8 +21,9 @@ and cycle-busy ratios beside it; and, for the figure of the path as it is today,
 ``python_worker``: ControllerReplayWorker (python-can messages and Python glue under the
 GIL, ``worker="python-replay"`` on its own) on the same bus, with its ratios.
 ``worker="node"``: the deployed ControllerNode itself on its FrameIO (hdfra_rt/rt/bench_node.py:
-the packaged CC, the profile's whole SYNC schedule answered by stand-in devices), so the
-figures are those of the path `hdfra-rt run` takes; ``loop.node`` says what it saw.
+the packaged CC, the profile's whole SYNC schedule answered by stand-in devices, in Python
+inside the worker's call: the node's Python path, an upper bound on `hdfra-rt run`'s
+compiled one); ``loop.node`` says what it saw.
 ``worker_factory(schedule, bus, plant_bus)`` plugs any worker on a virtual bus.
 """
 from __future__ import annotations

@@ -157,6 +157,22 @@ class ProgressThread(threading.Thread):
             self.stream.flush()
 
 
+def _as_cycle_worker(obj):
+    """The loop's worker for ``obj``: a compiled CycleWorker as it is; an object that can
+    make one (``cycle_worker()``: the ControllerNode, whose real-time substep then runs
+    without the GIL); any other object with io_and_step() through PyWorkerAdapter."""
+    if isinstance(obj, _loop.CycleWorker):
+        return obj
+    make = getattr(obj, "cycle_worker", None)
+    if callable(make):
+        worker = make()
+        if not isinstance(worker, _loop.CycleWorker):
+            raise TypeError(f"{type(obj).__name__}.cycle_worker() returned {type(worker).__name__}, "
+                            "not a CycleWorker")
+        return worker
+    return _loop.PyWorkerAdapter(obj)
+
+
 class Runtime:
     """See the module docstring. clock=None: CLOCK_MONOTONIC. ring_policy: 'drop'
     (real time: never wait for the writer; lost records are counted) or 'block'
@@ -243,7 +259,7 @@ class Runtime:
         try:
             ring = _loop.RecordRing(self.ring_capacity)
             obj = self.worker_factory(self.schedule)
-            worker = obj if isinstance(obj, _loop.CycleWorker) else _loop.PyWorkerAdapter(obj)
+            worker = _as_cycle_worker(obj)
             self.worker = worker
             worker.attach(self.clock, self.schedule)
             duration_ns = int(round(self.duration_s * 1e9)) if self.duration_s else 0
@@ -311,6 +327,10 @@ class Runtime:
                 "safe_stop": safe_stop_error or ("ok" if worker is not None else "not reached"),
                 "error": f"{type(error).__name__}: {error}" if error is not None else None,
             }
+            if hasattr(worker, "nogil_substeps"):
+                # a node's worker: the substeps that ran in C without the GIL, and the others
+                footer["worker_substeps"] = {"nogil": int(worker.nogil_substeps),
+                                             "python": int(worker.python_substeps)}
             try:
                 if writer is not None:
                     writer.close(footer)

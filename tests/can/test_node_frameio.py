@@ -455,3 +455,125 @@ def test_encoder_answers_one_sync_late_are_samples_of_the_previous_sync(pair, fr
         assert meas["joint_pos_rad"][0] == pytest.approx(rad(late_counts))
         assert -h <= meas["sample_late_s"] <= 0.0
         assert node.bus_stats()["sync_late"]["late_encoder_samples"] == 1
+
+
+def make_tracking_node(bus, codec, seconds=5.0):
+    """A node whose controller has the paper's reference (it can activate and step)."""
+    from hdfra_rt.reference import paper_reference_table
+
+    ctrl = make_controller("cc", CFG)
+    ctrl.set_reference(paper_reference_table(None, seconds, CFG.substep_s), CFG.substep_s)
+    return ControllerNode(bus, ctrl, PROFILE.schedule(CFG.major_period_s, CFG.substeps), codec)
+
+
+def measurement_frames() -> list[can.Message]:
+    """One frame of every device message the controller needs to activate (each
+    joint's encoder and pressures, the strain gauges), at the arm's rest (0, pressures 1.5 MPa)."""
+    roles = [("encoder.position", 0.0, {"joint": j}) for j in (1, 2, 3)]
+    roles += [("pressure.a", 1.5e6, {"joint": j}) for j in (1, 2, 3)]
+    roles += [("strain.gauge1", 0.0, {}), ("strain.gauge2", 0.0, {})]
+    by_message: dict[str, can.Message] = {}
+    for role, value, joint in roles:
+        ref = PROFILE.require(role, **joint)
+        msg = PROFILE.db.get_message_by_name(ref.message)
+        values = {s.name: 0 for s in msg.signals}
+        if ref.message in by_message:
+            continue
+        values[ref.signal] = value
+        by_message[ref.message] = can.Message(arbitration_id=msg.frame_id, is_extended_id=False,
+                                              data=Codec(PROFILE, node=msg.senders[0]).encode(ref.message, values))
+    return list(by_message.values())
+
+
+def _substeps_while_a_thread_holds_the_gil(node, make_worker, cycles=600):
+    """Run the loop in real time for ``cycles`` substeps while another thread, once the
+    loop has run 20 of them, holds the GIL in one long C call (``sum`` over a range runs no
+    bytecode, so it never hands the GIL over). Returns (substeps that ended inside that
+    call, the worker, the run's result)."""
+    import threading
+
+    from hdfra_rt.rt import loop
+    from hdfra_rt.rt.runtime import Runtime
+    from hdfra_rt.rt.schedule import Schedule
+
+    held = {}
+
+    def hold() -> None:
+        while node.substeps_run < 20:
+            time.sleep(0.005)
+        held["t0"] = time.monotonic_ns()
+        sum(range(10**7))                        # ~0.2 s with the GIL held throughout
+        held["t1"] = time.monotonic_ns()
+
+    box = []
+    th = threading.Thread(target=hold, daemon=True)
+
+    def factory(_s):
+        box.append(make_worker(node))
+        th.start()
+        return box[0]
+
+    res = Runtime(Schedule(), factory, max_cycles=cycles, clock=loop.MonotonicClock(), keep_records=True).run()
+    th.join(5.0)
+    assert "t1" in held, "the GIL was not held during the run"
+    end = res.records_array["t_end_ns"]
+    return int(((end > held["t0"]) & (end < held["t1"])).sum()), box[0], res
+
+
+def test_once_active_the_nodes_substeps_run_on_while_a_python_thread_holds_the_gil(pair):
+    bus, dev, codec = pair
+    node = make_tracking_node(bus, codec)
+    node.open_io()
+    node.answer_timeout_s = 0.0                   # nothing answers after activation: do not wait
+    for m in measurement_frames():
+        dev.send(m)
+    time.sleep(0.01)
+    inside, worker, res = _substeps_while_a_thread_holds_the_gil(node, lambda n: n.cycle_worker())
+    assert res.stop_reason == "done" and node.k_active == 0        # activated on the first substep
+    # the first substep took the Python path (activation); every other one ran in C
+    assert worker.python_substeps == 1 and worker.nogil_substeps == res.records - 1
+    assert inside >= 50, f"only {inside} substeps ended while the GIL was held (~200 expected)"
+
+
+def test_the_python_path_stops_while_a_thread_holds_the_gil(pair):
+    """The same run through PyWorkerAdapter (the node's glue under the GIL, as before):
+    no substep can end while another thread holds it."""
+    from hdfra_rt.rt import loop
+
+    bus, dev, codec = pair
+    node = make_tracking_node(bus, codec)
+    node.open_io()
+    node.answer_timeout_s = 0.0
+    for m in measurement_frames():
+        dev.send(m)
+    time.sleep(0.01)
+    inside, _worker, res = _substeps_while_a_thread_holds_the_gil(node, loop.PyWorkerAdapter)
+    assert res.stop_reason == "done" and inside <= 1
+
+
+def test_the_node_logs_its_substeps_from_c_into_preallocated_rows(pair):
+    from hdfra_rt.core.controllers import DIAG_SIZE
+
+    bus, dev, codec = pair
+    node = make_tracking_node(bus, codec)
+    node.open_io()
+    n = 8
+    current, diag, status = np.full((n, 3), np.nan), np.zeros((n, DIAG_SIZE)), np.full(n, -1, dtype=np.int64)
+    with pytest.raises(ValueError, match="rows must agree"):
+        node.record_into(current, diag[:4], status)
+    node.record_into(current, diag, status)
+    node.answer_timeout_s = 0.0
+    for m in measurement_frames():
+        dev.send(m)
+    time.sleep(0.01)
+    for k in (0, 1, 2, 5):                       # substeps 3-4 skipped (an overrun)
+        node.io_and_step(k, 0, k * CFG.substep_s)
+    assert node.log_k_last == 5
+    np.testing.assert_array_equal(current[5], node.command_currents)
+    d = np.zeros(DIAG_SIZE)
+    node.diag_into(d)
+    np.testing.assert_array_equal(diag[5], d)
+    # the skipped substeps sent nothing: their rows hold the last command sent
+    np.testing.assert_array_equal(current[3], current[2])
+    np.testing.assert_array_equal(current[4], current[2])
+    assert (status[:6] >= 0).all() and (status[6:] == -1).all() and np.isnan(current[6:]).all()

@@ -63,6 +63,8 @@ def test_result_contract_over_the_bus(virtual_run):
     assert CONTRACT <= set(s) and METRIC_KEYS <= set(s["metrics"])
     assert s["transport"] == "virtual" and s["mode"] == "lockstep"
     assert s["bus_profile"] == cfg.bus.profile_name
+    # lockstep waits for each SYNC's answers in Python: no substep takes the nogil path
+    assert s["timing"]["worker"] == {"nogil_substeps": 0, "python_substeps": s["timing"]["records"]}
     for key in METRIC_KEYS:
         assert len(s["metrics"][key]) == 3 and all(np.isfinite(s["metrics"][key]))
     bus = s["bus"]
@@ -126,5 +128,25 @@ def test_realtime_run_over_virtual_reports_timing():
     res = run_case("pid", "paper-nominal", transport="virtual", mode="realtime", duration_s=1.5)
     t = res.summary["timing"]
     assert t["clock"] == "monotonic" and t["records"] == 1500
+    # once the controller is active and the supervisor armed (50 ms after), every substep
+    # runs in C without the GIL; only the first ones take the Python path
+    w = t["worker"]
+    assert w["nogil_substeps"] + w["python_substeps"] == 1500
+    assert 0 < w["python_substeps"] <= 100 and w["nogil_substeps"] >= 1400
     assert {"p50", "p99", "p999", "max"} <= set(t["wake_latency_us"])
     assert "overruns" in t
+
+
+def test_a_real_time_runs_own_timing_log_is_kept_in_ram(tmp_path):
+    """Without --timing-log, a real-time run logs into RAM where the machine has it (a VM's
+    disk writes stalled its CPUs mid-run); lockstep keeps the temporary folder."""
+    import os
+
+    from hil.bus_harness import default_timing_dir
+
+    ram = tmp_path / "shm"
+    ram.mkdir()
+    assert os.path.dirname(default_timing_dir("realtime", str(ram))) == str(ram)
+    assert os.path.dirname(default_timing_dir("lockstep", str(ram))) != str(ram)
+    # no RAM folder: the ordinary temporary folder
+    assert os.path.isdir(default_timing_dir("realtime", str(tmp_path / "absent")))

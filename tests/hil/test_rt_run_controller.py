@@ -48,3 +48,6 @@ def test_hdfra_rt_run_drives_the_simulated_arm(tmp_path, capsys):
     last_burst = 1 + (int(gaps[-1]) if len(gaps) else 0)
     assert -2 <= sent - len(truth["t"]) <= 2 + last_burst, (sent, len(truth["t"]), last_burst)
     assert abs(truth["current_a"]).max() > 0.0        # and the valves were driven (0 after the safe stop)
+    # the deployed node ran as its compiled worker: once active and armed, without the GIL
+    ws = header["footer"]["worker_substeps"]
+    assert ws["nogil"] + ws["python"] == len(rec) and ws["nogil"] > 0.5 * len(rec)

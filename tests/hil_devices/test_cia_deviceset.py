@@ -94,6 +94,19 @@ def test_the_tpdos_follow_the_profiles_schedule(setup):
             assert set(res.fresh) == set(sched.due(k, trigger="sync")), (overflow, k)
 
 
+def test_without_the_controller_view_the_devices_send_the_same_frames_and_hold_nothing(setup):
+    # the bus simulator leaves decoding to the controller on the bus: the devices then
+    # skip it, and not one frame may change
+    with_view, plant_a = setup(seed=3)
+    without, plant_b = setup(seed=3)
+    without.controller_view = False
+    for (k, a), (_, b) in zip(drive(with_view, plant_a), drive(without, plant_b)):
+        assert b.frames == a.frames, k
+        assert b.fresh == ()
+    assert np.isfinite(with_view.measured.joint_pos_rad).all()
+    assert np.isnan(without.measured.joint_pos_rad).all() and np.isnan(without.measured.p_a_pa).all()
+
+
 def test_setpoints_arrive_as_the_controllers_rpdo_would_deliver_them(setup):
     from hdfra_rt.can.codec import CommandBuffer
     from hil.devices import PlantTruth

@@ -238,6 +238,7 @@ def test_commissioned_cia_run_decodes_with_cantools_against_the_profiles_dbc(bus
     th.start()
     try:
         sim = sim_factory(bus_spec, bus_profile="cia", bus_settings=bus)
+        sim.devices.controller_view = True     # the direct transport's measurement, held against the bus's
         ctl = ControllerCodec(sim.profile, bus=bus)
         with master(bus_spec) as net:
             commission_over_sdo(net, sim, sim.devices.plan())
