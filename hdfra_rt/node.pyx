@@ -148,15 +148,13 @@ cdef class ControllerNode:
     cdef readonly int status_any
     cdef uint8_t have_all
     cdef object on_substep        # optional callback(node) after each substep (Python: takes the GIL)
-    cdef bint has_on_substep
     cdef double[:, ::1] log_current   # record_into: the per-substep log, written from C
     cdef double[:, ::1] log_diag
     cdef int64_t[::1] log_status
     cdef long log_n                   # rows of the log (0: no log)
     cdef readonly long log_k_last     # the last substep logged (-1: none)
     cdef int hb_operational           # the heartbeat's NMT state code (OPERATIONAL)
-    cdef object deferred_error        # raised under a `with gil:` of the nogil substep
-    cdef bint has_deferred_error
+    cdef object deferred_error        # raised under a `with gil:` of the nogil substep (None: none)
     cdef object diag_buf
     cdef Supervisor safety        # optional supervisor (hdfra_rt.safety), may be None
     cdef public double arm_delay_s  # arm the supervisor this long after activation
@@ -280,12 +278,10 @@ cdef class ControllerNode:
         self.k_active = -1
         self.have_all = 0
         self.on_substep = on_substep
-        self.has_on_substep = on_substep is not None
         self.log_n = 0
         self.log_k_last = -1
         self.hb_operational = self.nmt_state["OPERATIONAL"]
         self.deferred_error = None
-        self.has_deferred_error = False
         self.safety = None
         self.arm_delay_s = 0.05
         self.t_trip = -1.0
@@ -734,14 +730,13 @@ cdef class ControllerNode:
 
     def raise_deferred(self):
         """Raise (once) what a `with gil:` block of the nogil substep caught."""
-        if self.has_deferred_error:
-            err, self.deferred_error, self.has_deferred_error = self.deferred_error, None, False
+        if self.deferred_error is not None:
+            err, self.deferred_error = self.deferred_error, None
             raise err
 
     cdef void _defer(self, exc) noexcept:
-        if not self.has_deferred_error:
+        if self.deferred_error is None:
             self.deferred_error = exc
-            self.has_deferred_error = True
 
     cdef void _send_heartbeat_io(self) noexcept nogil:
         cdef uint8_t out[CODEC_MAX_DLC]
@@ -788,7 +783,7 @@ cdef class ControllerNode:
         """A real-time substep can run without the GIL: the loop has begun (its first
         substep counted under the GIL, for the heartbeat bridge), the FrameIO is open, the
         controller active, the supervisor (if any) armed, and no Python callback."""
-        if self.lockstep or self.has_on_substep or self.substeps_run <= 0 or self.k_active < 0:
+        if self.lockstep or self.on_substep is not None or self.substeps_run <= 0 or self.k_active < 0:
             return False
         if self.io is None:
             return False
@@ -809,7 +804,7 @@ cdef class ControllerNode:
         rec.frames_sent = _sat16(self.frames_sent - sent0)
         rec.frames_received = _sat16(self.frames_received - recv0)
         rec.frames_rejected = _sat16(self.frames_rejected - rej0)
-        return -1 if self.has_deferred_error else 0
+        return -1 if self.deferred_error is not None else 0
 
     def cycle_worker(self):
         """This node as a compiled worker of hdfra_rt.rt.loop (what the Runtime runs)."""

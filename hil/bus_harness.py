@@ -342,12 +342,13 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_run
         _raise_for_signal(result.signal)
     if result.stop_reason != "done":
         raise UserError(f"the controller loop stopped early: {result.stop_reason}")
-    _header, _records, figures = load_and_analyze(path)
-    worker = rt.worker
+    header, _records, figures = load_and_analyze(path)
     # the substeps the node ran in C without the GIL, and those it ran in Python (lockstep;
-    # in real time the first ones, until the controller is active and the supervisor armed)
-    figures["worker"] = {"nogil_substeps": int(getattr(worker, "nogil_substeps", 0)),
-                         "python_substeps": int(getattr(worker, "python_substeps", 0))}
+    # in real time the first ones, until the controller is active and the supervisor armed),
+    # as the Runtime wrote them into the log's footer
+    counts = (header.get("footer") or {}).get("worker_substeps")
+    if counts is not None:
+        figures["worker"] = {"nogil_substeps": int(counts["nogil"]), "python_substeps": int(counts["python"])}
     figures["log"] = path
     figures["clock"] = "simulated" if mode == "lockstep" else "monotonic"
     return figures

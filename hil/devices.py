@@ -146,11 +146,14 @@ class DeviceSet:
     what commissioning writes and how the controller converts what it decodes. ``seed``:
     noise seed (each node draws from ``SeedSequence([seed, node_id])``). ``schedule``: the
     profile's ``Schedule`` (default: of ``major_period_s``/``substeps``). ``eds``: EDS path
-    per device kind, to run a device from another dictionary (tests).
+    per device kind, to run a device from another dictionary (tests). ``controller_view``:
+    decode each TPDO as the controller would into ``measured`` (the direct transport);
+    False where a controller on the bus decodes them (the CAN plant simulator).
     """
 
     def __init__(self, params=None, *, profile=None, bus=None, schedule=None, configs: DeviceConfigs | None = None,
-                 seed: int = 0, major_period_s: float = 0.010, substeps: int = 10, eds: dict | None = None):
+                 seed: int = 0, major_period_s: float = 0.010, substeps: int = 10, eds: dict | None = None,
+                 controller_view: bool = True):
         from hdfra_rt.can.codec import Codec
         from hdfra_rt.can.profile import BusProfile
         from hdfra_rt.core.beam import ModalShapes
@@ -225,10 +228,11 @@ class DeviceSet:
                                for r in (prof.require("valve.setpoint", joint=j + 1) for j in range(3))]
         self.control_words = self.valves[0].control_words
         self.measured = Measured()
-        # the controller's view of each TPDO sent (``measured``, ``SyncResult.fresh``): the
-        # direct transport's measurement. The bus simulator turns it off (its controller
-        # decodes the frames itself): a fifth of the devices' SYNC work in real time
-        self.controller_view = True
+        # mapped profiles: the controller's decode of each TPDO sent (``measured``,
+        # ``SyncResult.fresh``), the direct transport's measurement. The bus simulator
+        # goes without (its controller decodes the frames itself): 66 -> 56 us of the
+        # devices' SYNC work, measured
+        self.controller_view = bool(controller_view)
         self._currents = np.zeros(3)
         self._observed = None
         self._command_words = [self.control_words.code("DISABLED")] * 3

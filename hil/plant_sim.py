@@ -184,8 +184,8 @@ class PlantSimulator:
         self.start_timeout_s = start_timeout_s
         self.truth_path = truth_path
         self.devices = DeviceSet(self.params, profile=bus_profile, bus=bus_settings, configs=device_configs,
-                                 seed=self.seed, major_period_s=major_period_s, substeps=int(substeps))
-        self.devices.controller_view = False      # the controller on the bus decodes the frames
+                                 seed=self.seed, major_period_s=major_period_s, substeps=int(substeps),
+                                 controller_view=False)      # the controller on the bus decodes the frames
         self.profile = self.devices.profile
         self.commissioned = bool(commissioned)
         self.id_sync = self.devices.id_sync

@@ -98,8 +98,7 @@ def test_without_the_controller_view_the_devices_send_the_same_frames_and_hold_n
     # the bus simulator leaves decoding to the controller on the bus: the devices then
     # skip it, and not one frame may change
     with_view, plant_a = setup(seed=3)
-    without, plant_b = setup(seed=3)
-    without.controller_view = False
+    without, plant_b = setup(seed=3, controller_view=False)
     for (k, a), (_, b) in zip(drive(with_view, plant_a), drive(without, plant_b)):
         assert b.frames == a.frames, k
         assert b.fresh == ()
