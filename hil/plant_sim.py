@@ -208,7 +208,10 @@ class PlantSimulator:
         self._t0 = 0.0
         self._epoch_minus_mono = 0.0    # time.time() - time.monotonic(): frame timestamps -> node time
         self._t_loop0: float | None = None   # node time of the first SYNC (real time)
-        self._stop = threading.Event()
+        # a plain flag, not a threading.Event: stop() runs in a signal handler (the plant
+        # command's SIGTERM), which must take no lock -- a second SIGTERM arriving inside
+        # Event.set() re-entered it and deadlocked on its condition's lock (docs/hil.md)
+        self._stop_requested = False
         self.ready = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
@@ -227,7 +230,8 @@ class PlantSimulator:
         return self
 
     def stop(self) -> None:
-        self._stop.set()
+        """End the loop at its next check (from any thread, or a signal handler)."""
+        self._stop_requested = True
 
     def join(self, timeout: float | None = None) -> dict:
         if self._thread is not None:
@@ -281,7 +285,7 @@ class PlantSimulator:
             frozen = GcFrozen(not lockstep and threading.current_thread() is threading.main_thread())
             frozen.__enter__()
             self.ready.set()
-            while not self._stop.is_set():
+            while not self._stop_requested:
                 msg = self._recv(0.05 if lockstep else 0.0005)
                 had_sync = False
                 while msg is not None:

@@ -255,6 +255,8 @@ class Runtime:
         sig_name = None
         error: BaseException | None = None
         safe_stop_error = None
+        signals_held = False
+        late_signal = 0
         t_wall0 = time.monotonic()
         try:
             ring = _loop.RecordRing(self.ring_capacity)
@@ -273,6 +275,7 @@ class Runtime:
             stream = self._progress_stream()
             if self.install_signals:
                 _loop.install_signal_handlers()
+                signals_held = True
             try:
                 with GcFrozen(self.settings.gc_freeze), SwitchInterval(self.settings.switch_interval_s):
                     # the first deadline is taken after everything slow (the header,
@@ -290,8 +293,9 @@ class Runtime:
                         progress.start()
                     reason = self.loop.run(start_ns)
             finally:
-                if self.install_signals:
-                    _loop.restore_signal_handlers()
+                # the signal that stopped the loop; the C handlers stay until the safe stop
+                # and the log are done, so a second Ctrl-C cannot cut the safe state short
+                if signals_held:
                     signo = _loop.pending_stop_signal()
                     _loop.clear_stop_signal()
                     if signo:
@@ -336,6 +340,10 @@ class Runtime:
                     writer.close(footer)
             finally:
                 applied.restore()
+                if signals_held:
+                    late_signal = _loop.pending_stop_signal()
+                    _loop.clear_stop_signal()
+                    _loop.restore_signal_handlers()
         L = self.loop
         result = RunResult(
             stop_reason=reason, signal=sig_name,
@@ -348,6 +356,10 @@ class Runtime:
             safe_stop_error=safe_stop_error, error=error,
             records_array=writer.records() if (writer is not None and self.keep_records) else None,
         )
+        if late_signal and reason != "signal":
+            # a signal held during the safe stop of a run that ended otherwise: delivered
+            # now to Python's own handler (Ctrl-C -> KeyboardInterrupt), the log closed
+            signal.raise_signal(late_signal)
         if error is not None:
             try:
                 error.run_result = result  # type: ignore[attr-defined]

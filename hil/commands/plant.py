@@ -137,6 +137,8 @@ def _install_sigterm(sim):
     old = signal.getsignal(signal.SIGTERM)
 
     def handler(signum, frame):  # noqa: ARG001
+        # no locks here: when a multi-threaded controller dies, the kernel sends the
+        # parent-death SIGTERM once per reparenting, so this can run again inside itself
         sim.end_reason = "SIGTERM"
         sim.stop()
 

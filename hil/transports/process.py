@@ -13,13 +13,15 @@ time"). This module owns the bus of ``process`` and the child's whole lifetime:
 * the controller dies (even SIGKILL): the child was started with
   ``prctl(PR_SET_PDEATHSIG, SIGTERM)``, so the kernel sends it SIGTERM, which ends its loop
   and still saves the ground truth (a child whose parent died before that was armed exits
-  at once);
+  at once). The kernel sends that signal once per reparenting (each thread of the dying
+  controller in turn), so the plant's handler must bear running inside itself;
 * the plant dies: a watcher thread waits for the child; if it exits before the controller
   expected it, ``on_exit`` runs (bus_harness stops the loop: ``Runtime.request_stop``) and
   the run fails with the child's exit status and the tail of its stderr;
 * stop: SIGTERM to the child's process group, SIGKILL after a grace period;
 * SIGTERM to the controller: ``sigterm_as_exit()`` turns it into ``SystemExit(143)`` in
-  the main thread, the same clean path Ctrl-C takes (KeyboardInterrupt, exit 130).
+  the main thread, the same clean path Ctrl-C takes (KeyboardInterrupt, exit 130); a
+  repeat while that path runs is ignored.
 """
 from __future__ import annotations
 
@@ -212,7 +214,13 @@ def sigterm_as_exit():
         yield
         return
 
+    stopping = False
+
     def handler(signum, frame):  # noqa: ARG001
+        nonlocal stopping
+        if stopping:            # the clean stop is under way: a repeated SIGTERM must not cut it short
+            return
+        stopping = True
         raise SystemExit(128 + signum)
 
     old = signal.signal(signal.SIGTERM, handler)

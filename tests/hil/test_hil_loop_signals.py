@@ -70,3 +70,21 @@ def test_sigterm_in_the_loop_exits_143_within_a_cycle(tmp_path):
     assert isinstance(exc, SystemExit) and exc.code == 143, repr(exc)
     assert elapsed < 0.3 + GUARD_S / 2, f"stopped {elapsed:.2f} s after the start: the signal waited"
     assert worker.safe_stops == 1
+
+
+def test_a_repeated_sigterm_does_not_cut_the_clean_stop_short():
+    """The first SIGTERM starts the clean stop (SystemExit 143 through every `finally`);
+    one that follows while it runs (a service manager repeating itself, the burst a dying
+    parent's threads leave) is ignored rather than raised inside that `finally`."""
+    steps = []
+    with pytest.raises(SystemExit) as ei:
+        with sigterm_as_exit():
+            try:
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(1.0)                  # the handler raises here
+                steps.append("not reached")
+            finally:
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)                 # a second raise would land here
+                steps.append("clean stop done")
+    assert ei.value.code == 143 and steps == ["clean stop done"]

@@ -206,11 +206,29 @@ def test_killing_the_plant_stops_the_controller_with_one_line(run_cls=_Run):
     assert "Traceback" not in run.stderr
 
 
+def _stacks_of(pid: int) -> str:
+    """A live process's Python stacks (faulthandler, on SIGABRT, into its stderr file),
+    for a failure message."""
+    try:
+        err = os.readlink(f"/proc/{pid}/fd/2")
+        with open(f"/proc/{pid}/status") as fh:
+            state = next((ln for ln in fh if ln.startswith("State:")), "").strip()
+        os.kill(pid, signal.SIGABRT)
+        time.sleep(1.0)
+        with open(err, errors="replace") as fh:
+            return f"{state}; its stderr ({err}):\n" + fh.read()[-4000:]
+    except OSError as exc:
+        return f"(no stacks: {exc})"
+
+
 def test_killing_the_controller_ends_the_plant(run_cls=_Run):
+    """The kernel's parent-death SIGTERM reaches the plant once per thread of the dying
+    controller; a handler that took a lock deadlocked on the repeat (CI, 2026-12-24)."""
     run = run_cls()
     os.kill(run.ctrl, signal.SIGKILL)
     run.proc.wait(10)
-    assert _wait(lambda: not _alive(run.plant), 60.0), "the plant process outlived the controller"
+    assert _wait(lambda: not _alive(run.plant), 60.0), \
+        "the plant process outlived the controller: " + _stacks_of(run.plant)
 
 
 def test_real_time_rows_map_to_their_substeps_by_time_and_counter():

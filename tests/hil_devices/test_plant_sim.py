@@ -339,3 +339,42 @@ def test_a_frame_stamped_by_another_clock_is_taken_at_its_read_time():
         assert ARRIVAL_WINDOW_S < 0.6
     finally:
         sim.close()
+
+
+def test_stop_may_run_again_inside_itself_as_a_signal_handler_can():
+    """stop() is the plant command's SIGTERM handler, and a handler can run again at any
+    bytecode of itself: when a multi-threaded controller dies, the kernel sends the
+    parent-death SIGTERM once per reparenting. A stop() re-entered at every line it runs
+    returns, and the loop then ends at once (a threading.Event deadlocked here on its
+    condition's lock: the CI failure of 2026-12-24, the plant outliving its controller)."""
+    import sys
+    import threading
+    import uuid
+
+    from hil.plant_sim import PlantSimulator
+    from hil.scenarios import get_scenario
+
+    sim = PlantSimulator(f"virtual:stop-{uuid.uuid4().hex[:6]}", scenario=get_scenario("paper-nominal"),
+                         mode="realtime", record_frames=False)
+    reentered = []
+
+    def like_a_signal(frame, event, arg):       # a nested stop() before each line (not traced itself)
+        if event == "line":
+            reentered.append(frame.f_code.co_name)
+            sim.stop()
+        return like_a_signal
+
+    def stop_under_signals():
+        sys.settrace(like_a_signal)
+        try:
+            sim.stop()
+        finally:
+            sys.settrace(None)
+
+    th = threading.Thread(target=stop_under_signals, daemon=True)
+    th.start()
+    th.join(5.0)
+    assert not th.is_alive(), f"stop() blocked when re-entered (in {reentered[-1]})"
+    assert reentered, "the nested stops never ran"
+    summary = sim.run()                          # the request stands: the loop never begins
+    assert summary["end_reason"] == "stopped" and summary["syncs"] == 0

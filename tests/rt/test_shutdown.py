@@ -55,6 +55,55 @@ def test_signal_mid_run_leaves_complete_log_and_safe_state(tmp_path, signo):
     assert signal.getsignal(signo) == before
 
 
+
+class SignalledDuringSafeStop(SimWorker):
+    """A second signal arrives between the safe state's two frames (an operator pressing
+    Ctrl-C again, a service manager repeating its SIGTERM)."""
+
+    def __init__(self, bus, signo, **kw):
+        super().__init__(bus, **kw)
+        self.signo = signo
+
+    def safe_stop(self):
+        self.safe_stops += 1
+        self.bus.send(0x201, b"\x00\x00")
+        os.kill(os.getpid(), self.signo)
+        time.sleep(0.01)                        # Python would run its handler here
+        self.bus.send(0x000, b"\x02\x00")
+
+
+@pytest.mark.parametrize("signo", [signal.SIGTERM, signal.SIGINT])
+def test_a_second_signal_cannot_cut_the_safe_state_short(tmp_path, signo):
+    """Stopping on a signal, the repeat that arrives during the safe stop is held by the
+    loop's handler: both safe frames go out, the log is complete, the first signal is
+    the one reported."""
+    bus = FakeBus()
+
+    def hook(w, n):
+        if n == 50:
+            os.kill(os.getpid(), signo)
+
+    worker = SignalledDuringSafeStop(bus, signo, hook=hook)
+    res = run_sim(tmp_path, worker).run()
+    assert res.stop_reason == "signal" and res.exit_code == 128 + signo
+    assert res.safe_stop_error is None and bus.sent[-2:] == SAFE_FRAMES
+    header, _rec = read_timing_log(str(tmp_path / "t.htl"))
+    assert header["footer"]["safe_stop"] == "ok" and header["footer"]["complete"]
+
+
+def test_a_signal_during_the_safe_stop_of_a_finished_run_is_delivered_after_it(tmp_path):
+    """A run that ended by itself (its duration) and is Ctrl-C'd during its safe stop:
+    the safe state and the log complete first, then Python's handler gets the signal."""
+    bus = FakeBus()
+    worker = SignalledDuringSafeStop(bus, signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        run_sim(tmp_path, worker, cycles=40).run()
+    assert bus.sent[-2:] == SAFE_FRAMES
+    header, rec = read_timing_log(str(tmp_path / "t.htl"))
+    f = header["footer"]
+    assert len(rec) == 40 and f["complete"] and f["stop_reason"] == "done" and f["safe_stop"] == "ok"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
 def test_exception_in_worker_is_reraised_after_safe_stop_and_log_close(tmp_path):
     bus = FakeBus()
 
