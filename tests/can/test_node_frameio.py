@@ -430,6 +430,11 @@ def test_encoder_answers_one_sync_late_are_samples_of_the_previous_sync(pair, fr
 
     assert rad(late_counts) != rad(own_counts)
     node.io_and_step(0, 0, 0.0)                   # the grid's origin
+    # the devices take SYNC 0 now: left queued, the answering thread below took it for
+    # SYNC 1 and answered before that SYNC went out (1 run in 7 failed that way)
+    while (m := dev.recv(1.0)) is not None and m.arbitration_id != codec.sync_id:
+        pass
+    assert m is not None, "SYNC 0 never reached the devices"
     for m in _encoder_frames(late_counts):
         dev.send(m)                               # answers to SYNC 0, arriving late
     time.sleep(0.01)
