@@ -273,7 +273,9 @@ class Runtime:
                 self.loop.request_stop()
             header = self.header(applied, 0)     # the slow parts (git, host) before the clock starts
             stream = self._progress_stream()
-            if self.install_signals:
+            # signals are the main thread's (Python's rule): a Runtime in another thread
+            # leaves its process's handlers, and their flag, alone
+            if self.install_signals and threading.current_thread() is threading.main_thread():
                 _loop.install_signal_handlers()
                 signals_held = True
             try:
@@ -339,11 +341,13 @@ class Runtime:
                 if writer is not None:
                     writer.close(footer)
             finally:
-                applied.restore()
-                if signals_held:
-                    late_signal = _loop.pending_stop_signal()
-                    _loop.clear_stop_signal()
-                    _loop.restore_signal_handlers()
+                try:
+                    applied.restore()
+                finally:
+                    if signals_held:
+                        late_signal = _loop.pending_stop_signal()
+                        _loop.clear_stop_signal()
+                        _loop.restore_signal_handlers()
         L = self.loop
         result = RunResult(
             stop_reason=reason, signal=sig_name,

@@ -63,12 +63,16 @@ class SignalledDuringSafeStop(SimWorker):
     def __init__(self, bus, signo, **kw):
         super().__init__(bus, **kw)
         self.signo = signo
+        self.held = None
 
     def safe_stop(self):
         self.safe_stops += 1
         self.bus.send(0x201, b"\x00\x00")
         os.kill(os.getpid(), self.signo)
-        time.sleep(0.01)                        # Python would run its handler here
+        t_end = time.monotonic() + 2.0          # Python would run its handler meanwhile
+        while loop.pending_stop_signal() != self.signo and time.monotonic() < t_end:
+            time.sleep(0.001)
+        self.held = loop.pending_stop_signal()
         self.bus.send(0x000, b"\x02\x00")
 
 
@@ -96,13 +100,44 @@ def test_a_signal_during_the_safe_stop_of_a_finished_run_is_delivered_after_it(t
     the safe state and the log complete first, then Python's handler gets the signal."""
     bus = FakeBus()
     worker = SignalledDuringSafeStop(bus, signal.SIGINT)
-    with pytest.raises(KeyboardInterrupt):
-        run_sim(tmp_path, worker, cycles=40).run()
-    assert bus.sent[-2:] == SAFE_FRAMES
+    try:
+        res = run_sim(tmp_path, worker, cycles=40).run()
+    except KeyboardInterrupt:
+        pass
+    else:
+        pytest.fail(f"no KeyboardInterrupt: stop reason {res.stop_reason}, signal {res.signal}, held flag "
+                    f"{worker.held}, SIGINT handler {signal.getsignal(signal.SIGINT)}")
+    assert worker.held == signal.SIGINT and bus.sent[-2:] == SAFE_FRAMES
     header, rec = read_timing_log(str(tmp_path / "t.htl"))
     f = header["footer"]
     assert len(rec) == 40 and f["complete"] and f["stop_reason"] == "done" and f["safe_stop"] == "ok"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_runtime_in_a_worker_thread_leaves_the_process_signals_alone(tmp_path):
+    """Signals are the main thread's: a Runtime run from another thread (a campaign's
+    worker) installs no handler, so a Ctrl-C meanwhile reaches Python's (KeyboardInterrupt
+    in the main thread) and the thread's run goes on to its end."""
+    import threading
+
+    def hook(w, n):
+        if n == 20:
+            os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.002)
+
+    worker = SimWorker(FakeBus(), hook=hook)
+    results = []
+    th = threading.Thread(target=lambda: results.append(run_sim(tmp_path, worker, cycles=200).run()))
+    interrupted = False
+    th.start()
+    try:
+        while th.is_alive():
+            time.sleep(0.01)
+    except KeyboardInterrupt:
+        interrupted = True
+    th.join(30.0)
+    assert interrupted, "the worker thread's Runtime took the main thread's Ctrl-C"
+    assert results and results[0].stop_reason == "done" and results[0].records == 200
 
 def test_exception_in_worker_is_reraised_after_safe_stop_and_log_close(tmp_path):
     bus = FakeBus()
