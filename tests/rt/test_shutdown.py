@@ -76,6 +76,16 @@ class SignalledDuringSafeStop(SimWorker):
         self.bus.send(0x000, b"\x02\x00")
 
 
+@pytest.fixture
+def python_sigint():
+    """Python's own Ctrl-C handler for the test. A process started in the background by a
+    non-interactive shell (as CI runs the suite) inherits SIGINT ignored, and Python then
+    keeps it ignored: a signal delivered to Python would do nothing there."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 @pytest.mark.parametrize("signo", [signal.SIGTERM, signal.SIGINT])
 def test_a_second_signal_cannot_cut_the_safe_state_short(tmp_path, signo):
     """Stopping on a signal, the repeat that arrives during the safe stop is held by the
@@ -95,7 +105,7 @@ def test_a_second_signal_cannot_cut_the_safe_state_short(tmp_path, signo):
     assert header["footer"]["safe_stop"] == "ok" and header["footer"]["complete"]
 
 
-def test_a_signal_during_the_safe_stop_of_a_finished_run_is_delivered_after_it(tmp_path):
+def test_a_signal_during_the_safe_stop_of_a_finished_run_is_delivered_after_it(tmp_path, python_sigint):
     """A run that ended by itself (its duration) and is Ctrl-C'd during its safe stop:
     the safe state and the log complete first, then Python's handler gets the signal."""
     bus = FakeBus()
@@ -114,7 +124,7 @@ def test_a_signal_during_the_safe_stop_of_a_finished_run_is_delivered_after_it(t
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
-def test_a_runtime_in_a_worker_thread_leaves_the_process_signals_alone(tmp_path):
+def test_a_runtime_in_a_worker_thread_leaves_the_process_signals_alone(tmp_path, python_sigint):
     """Signals are the main thread's: a Runtime run from another thread (a campaign's
     worker) installs no handler, so a Ctrl-C meanwhile reaches Python's (KeyboardInterrupt
     in the main thread) and the thread's run goes on to its end."""
