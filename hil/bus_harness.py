@@ -328,13 +328,13 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_run
     settings = RtSettings(priority=rt_priority) if rt_priority else RtSettings()
     clock = rtloop.SimClock() if mode == "lockstep" else None
     # Ctrl-C / SIGTERM during the loop: the loop's own C handler (a flag checked every cycle
-    # and waking its sleep), in the main thread only (a campaign worker thread must not take
-    # its process's signals). Left to Python, a signal waited for Python bytecode in the main
-    # thread, which the compiled substeps may never run: a SIGINT stop hung in CI that way.
+    # and waking its sleep), which the Runtime installs from the main thread only (a campaign
+    # worker thread must not take its process's signals). Left to Python, a signal waited for
+    # Python bytecode in the main thread, which the compiled substeps may never run: a SIGINT
+    # stop hung in CI that way.
     # the Runtime runs a node as its own compiled worker (real-time substeps without the GIL)
     rt = Runtime(sched, lambda _s: node, settings=settings, timing_log=path,
-                 max_cycles=n, progress=False, clock=clock,
-                 install_signals=threading.current_thread() is threading.main_thread())
+                 max_cycles=n, progress=False, clock=clock)
     if on_runtime is not None:
         on_runtime(rt)                  # e.g. the plant process's watcher may stop it
     result = rt.run()
