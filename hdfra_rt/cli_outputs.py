@@ -42,6 +42,17 @@ def _make_parent(option: str, path: str) -> None:
         raise _fail(option, path, f"cannot create the folder {parent} ({exc.strerror})") from None
 
 
+def check_input_file(option: str, path: str | None, expected: str = "a TOML file") -> None:
+    """An input the command will read exists and is a file (its content is the loader's
+    to check)."""
+    if not path:
+        return
+    if not os.path.exists(path):
+        raise _fail(option, path, "no such file")
+    if os.path.isdir(path):
+        raise _fail(option, path, f"is a folder, expected {expected}")
+
+
 def check_output_file(option: str, path: str | None, *, stdout_ok: bool = False) -> None:
     """`path` can be written as a file now (``-`` means stdout where ``stdout_ok``).
     An existing file is opened for appending and left as it was; a new one is created

@@ -35,10 +35,11 @@ def _env_seconds(name: str, default: float, lo: float, hi: float) -> float:
 
 
 def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_status=None,
-                           boot_status_every_s=10.0):
+                           boot_status_every_s=10.0, safety=None):
     """boot_timeout_s: the boot wait of commissioning (None: HDFRA_BOOT_TIMEOUT_S, else
     bus.boot_timeout_s; 0: forever); boot_status(line) gets commissioning's status line (the
-    nodes still missing) at most every boot_status_every_s meanwhile."""
+    nodes still missing) at most every boot_status_every_s meanwhile; safety: the
+    supervisor's TOML (None: the packaged safety.toml)."""
     from .can.bus import CanBus
     from .can.codec import ControllerCodec
     from .config.controller import load_controller_config
@@ -56,7 +57,7 @@ def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_s
     profile = cfg.bus.profile()
     codec = ControllerCodec(profile, bus=cfg.bus)
     seconds = _env_seconds("HDFRA_REFERENCE_S", 3600.0, 1.0, 9000.0)
-    safety = Supervisor(codec=codec, major_period_s=cfg.major_period_s, substeps=cfg.substeps,
+    safety = Supervisor(safety, codec=codec, major_period_s=cfg.major_period_s, substeps=cfg.substeps,
                         current_limit_a=cfg["limits.valve_current_max_a"])
     try:
         table = paper_reference_table(os.environ.get("HDFRA_TRAJECTORY"), seconds, cfg.substep_s)

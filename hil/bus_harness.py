@@ -33,6 +33,7 @@ from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
 from hdfra_rt.errors import DeviceError, UserError
 from hdfra_rt.heartbeat_bridge import start_heartbeat_bridge
 from hdfra_rt.node import ControllerNode
+from hdfra_rt.safety.supervisor import Supervisor
 
 from .closed_loop import RunResult, _result
 from .metrics import grid_offsets, offset_stats_us, reference_at
@@ -88,7 +89,10 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
             plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, channel=None,
             capture=None, rt_priority=None, faults=None, progress=None, timing_log=None,
             plant_overrides: list[str] | None = None, supervise: bool = True,
-            bus_profile=None) -> RunResult:
+            bus_profile=None, safety_cfg=None) -> RunResult:
+    """One closed-loop run of ``controller`` against the simulated devices over a bus
+    (docs/hil.md). ``safety_cfg``: the supervisor's SafetyConfig (None: the packaged
+    safety.toml)."""
     plant_params = plant_params or load_plant_params()
     ctrl_cfg = ctrl_cfg or load_controller_config()
     duration = float(duration_s if duration_s is not None else scenario.duration_s)
@@ -109,7 +113,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
     if transport == "virtual":
         return _run_bus(controller, scenario, spec, None, transport, mode, plant_params, ctrl_cfg, trajectory,
                         duration, capture, rt_priority, faults, progress, timing_log, plant_overrides, supervise,
-                        bus_profile)
+                        bus_profile, safety_cfg)
     # two processes: the plant's own, watched; SIGTERM here stops both cleanly (exit 143)
     from .transports.process import process_bus, sigterm_as_exit
 
@@ -122,7 +126,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
         with sigterm_as_exit():
             return _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_params, ctrl_cfg,
                             trajectory, duration, capture, rt_priority, faults, progress, timing_log,
-                            plant_overrides, supervise, bus_profile)
+                            plant_overrides, supervise, bus_profile, safety_cfg)
     finally:
         if bus_dir:
             shutil.rmtree(bus_dir, ignore_errors=True)
@@ -130,7 +134,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
 
 def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_params, ctrl_cfg, trajectory,
              duration, capture, rt_priority, faults, progress, timing_log, plant_overrides, supervise,
-                        bus_profile) -> RunResult:
+                        bus_profile, safety_cfg=None) -> RunResult:
     h = ctrl_cfg.substep_s
     n = int(round(duration / h))
 
@@ -141,6 +145,9 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
     profile = ctrl_cfg.bus.profile(bus_profile)
     schedule = profile.schedule(ctrl_cfg.major_period_s, ctrl_cfg.substeps)
     codec = ControllerCodec(profile, bus=ctrl_cfg.bus)
+    # before the bus opens: a safety configuration this schedule refuses is an error, not a half-open bus
+    supervisor = Supervisor(safety_cfg, codec=codec, major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps,
+                            current_limit_a=ctrl_cfg["limits.valve_current_max_a"])
     rec = _Recorder(n + 1, progress)
 
     sim = proc = None
@@ -186,10 +193,6 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
     node = ControllerNode(bus, ctrl, schedule, codec)
     rec.attach(node)
     node_box.append(node)
-    from hdfra_rt.safety.supervisor import Supervisor
-
-    supervisor = Supervisor(codec=codec, major_period_s=ctrl_cfg.major_period_s, substeps=ctrl_cfg.substeps,
-                            current_limit_a=ctrl_cfg["limits.valve_current_max_a"])
     if supervise:               # off only for analysis runs (tests of the law under faults)
         node.attach_supervisor(supervisor)
     timing = None

@@ -36,7 +36,7 @@ def check_faults(faults, transport: str, duration_s: float, ctrl_cfg=None):
     return parsed
 
 
-def prepare_reference(trajectory, scenario, plant_params, ctrl_cfg, duration_s: float) -> dict:
+def prepare_reference(trajectory, scenario, plant_params, ctrl_cfg, duration_s: float, safety_cfg=None) -> dict:
     """Tabulate the reference as the runs will and check the arm can follow it."""
     from hdfra_rt.config.controller import load_controller_config
     from hdfra_rt.reference import reference_table
@@ -47,13 +47,13 @@ def prepare_reference(trajectory, scenario, plant_params, ctrl_cfg, duration_s: 
     ctrl_cfg = ctrl_cfg or load_controller_config()
     h = ctrl_cfg.substep_s
     table = reference_table(trajectory or scenario.trajectory, duration_s + 2 * h, h)
-    return check_reference(table, h, plant_params or load_plant_params())
+    return check_reference(table, h, plant_params or load_plant_params(), safety_cfg)
 
 
 def run_case(controller: str, scenario_name: str, *, transport: str = "direct", mode: str = "lockstep",
              plant_params=None, ctrl_cfg=None, trajectory=None, duration_s=None, seed: int = 0,
              channel: str | None = None, capture: str | None = None, rt_priority: int | None = None,
-             faults=None, progress=None, timing_log: str | None = None, engine: str = "auto"):
+             faults=None, progress=None, timing_log: str | None = None, engine: str = "auto", safety_cfg=None):
     scenario = get_scenario(scenario_name, seed)
     if getattr(plant_params, "kind", "physical") == "paper":
         return _run_paper_plant(controller, scenario, transport, mode, plant_params, ctrl_cfg, trajectory,
@@ -68,7 +68,7 @@ def run_case(controller: str, scenario_name: str, *, transport: str = "direct", 
             raise UserError("--timing-log needs a bus transport (virtual or socketcan): the direct transport "
                             "has no real-time loop")
     check_faults(faults, transport, duration, ctrl_cfg)
-    reference = prepare_reference(trajectory, scenario, plant_params, ctrl_cfg, duration)
+    reference = prepare_reference(trajectory, scenario, plant_params, ctrl_cfg, duration, safety_cfg)
     for w in reference["warnings"]:
         print(f"warning: --trajectory: {w}", file=sys.stderr)
     if transport == "direct":
@@ -82,7 +82,7 @@ def run_case(controller: str, scenario_name: str, *, transport: str = "direct", 
         result = run_bus(controller, scenario, transport=transport, mode=mode, plant_params=plant_params,
                          ctrl_cfg=ctrl_cfg, trajectory=trajectory, duration_s=duration_s, channel=channel,
                          capture=capture, rt_priority=rt_priority, faults=faults, progress=progress,
-                         timing_log=timing_log)
+                         timing_log=timing_log, safety_cfg=safety_cfg)
     result.summary["reference"] = reference
     return result
 

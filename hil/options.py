@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from hdfra_rt.cli_outputs import check_input_file
 from hdfra_rt.cli_types import number, seed
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.config.schema import parse_set_option
@@ -31,9 +32,14 @@ def add_common(p: argparse.ArgumentParser) -> None:
                    help="bus profile of the controller and the simulated devices: cia (CiA 301/406/408, "
                         "the default), cia-shared (the valves' RPDOs in one 1 kHz frame) or hdfra-e2e "
                         "(CRC + alive counter); overrides [bus] profile")
+    p.add_argument("--safety", metavar="FILE",
+                   help="safety supervisor TOML (thresholds, limits; default: packaged safety.toml); "
+                        "bus transports supervise with it, every transport checks the reference against "
+                        "its limits")
     p.add_argument("--set", dest="set_", metavar="KEY=VALUE", action="append", default=[],
-                   help="override a parameter: plant.<key> (e.g. plant.bulk_modulus=4.9e8) or "
-                        "controller.<key> (e.g. controller.srs.k1=0.4); repeatable")
+                   help="override a parameter: plant.<key> (e.g. plant.bulk_modulus=4.9e8), "
+                        "controller.<key> (e.g. controller.srs.k1=0.4) or safety.<key> (e.g. "
+                        "safety.sync_window.max_late=1); repeatable")
     p.add_argument("--seed", type=seed, default=0, help="seed of the disturbance and sensor noise (default 0)")
     p.add_argument("--out", metavar="DIR", help="write plots (PNG) and data (.npz) here")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -44,9 +50,13 @@ def add_common(p: argparse.ArgumentParser) -> None:
 
 
 def split_overrides(items: list[str]) -> tuple[dict, dict]:
+    """--set items -> (plant overrides, controller overrides); safety.* ones are
+    safety_overrides()'."""
     plant, ctrl = {}, {}
     for text in items:
         key, value = parse_set_option(text)
+        if key.startswith("safety."):
+            continue
         if key.startswith("plant."):
             plant[key] = value
         elif key.startswith("controller."):
@@ -58,6 +68,26 @@ def split_overrides(items: list[str]) -> tuple[dict, dict]:
             else:
                 ctrl[key] = value
     return plant, ctrl
+
+
+def safety_overrides(items: list[str]) -> dict:
+    """The --set safety.<key>=<value> items, keyed without the prefix."""
+    out = {}
+    for text in items:
+        key, value = parse_set_option(text)
+        if key.startswith("safety."):
+            out[key[len("safety."):]] = value
+    return out
+
+
+def load_safety(args: argparse.Namespace):
+    """--safety FILE and --set safety.* -> the supervisor's SafetyConfig (ConfigError
+    naming the file or --set and the key)."""
+    from hdfra_rt.safety.config import load_safety_config
+
+    path = getattr(args, "safety", None)
+    check_input_file("--safety", path)
+    return load_safety_config(path, safety_overrides(args.set_))
 
 
 def load_configs(args: argparse.Namespace):
@@ -110,5 +140,6 @@ def check_duration(value: float | None) -> float | None:
     return value
 
 
-__all__ = ["add_common", "add_duration", "load_configs", "split_overrides", "check_duration", "check_capture",
+__all__ = ["add_common", "add_duration", "load_configs", "load_safety", "split_overrides", "safety_overrides",
+           "check_duration", "check_capture",
            "ConfigError"]

@@ -16,12 +16,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import inspect
-import os
 import sys
 import traceback
 from typing import Any
 
-from ..cli_outputs import check_outputs, expand_time_pattern
+from ..cli_outputs import check_input_file, check_outputs, expand_time_pattern
 from ..cli_types import number
 from ..errors import DeviceError, UserError
 
@@ -40,6 +39,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                    help="python-can bus: INTERFACE:CHANNEL[,key=value...], e.g. socketcan:can0, "
                         "virtual:hil0")
     p.add_argument("--config", metavar="FILE", help="controller configuration (TOML), e.g. /etc/hdfra/controller.toml")
+    p.add_argument("--safety", metavar="FILE",
+                   help="safety supervisor thresholds and limits (TOML), e.g. /etc/hdfra/safety.toml "
+                        "(default: the packaged safety.toml; docs/safety.md)")
     p.add_argument("--duration", type=number(0.0, MAX_DURATION_S, lo_open=True, unit="s"), metavar="S",
                    help="stop after S seconds (default: until SIGINT/SIGTERM)")
     p.add_argument("--timing-log", metavar="PATH",
@@ -121,8 +123,12 @@ def _make_controller(make_worker: Any, bus: Any, args: argparse.Namespace, sched
     """The controller hook with the boot wait of --boot-timeout (0: forever, a status
     line on stderr meanwhile), for a hook that takes it (the packaged one does; the
     hook contract of docs/deploy.md is (bus, config, schedule))."""
-    if "boot_timeout_s" not in inspect.signature(make_worker).parameters:
-        return make_worker(bus, args.config, schedule)
+    params = inspect.signature(make_worker).parameters
+    extra = {"safety": args.safety} if args.safety else {}
+    if extra and "safety" not in params:
+        raise UserError("--safety: this controller hook takes no safety configuration")
+    if "boot_timeout_s" not in params:
+        return make_worker(bus, args.config, schedule, **extra)
     every = 2.0 if sys.stderr.isatty() else BOOT_STATUS_EVERY_S
 
     def status(line: str) -> None:
@@ -131,7 +137,7 @@ def _make_controller(make_worker: Any, bus: Any, args: argparse.Namespace, sched
         print(f"{line} ({limit})", file=sys.stderr, flush=True)
 
     return make_worker(bus, args.config, schedule, boot_timeout_s=args.boot_timeout, boot_status=status,
-                       boot_status_every_s=every)
+                       boot_status_every_s=every, **extra)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -147,12 +153,19 @@ def run(args: argparse.Namespace) -> int:
         make_worker = load_controller_hook()
         if not args.config:
             raise UserError("--config FILE is required with the controller worker")
-        if not os.path.exists(args.config):
-            raise UserError(f"--config {args.config}: no such file")
-        if os.path.isdir(args.config):
-            raise UserError(f"--config {args.config}: is a folder, expected a TOML file")
+        check_input_file("--config", args.config)
+        if args.safety:
+            from ..safety.config import load_safety_config
+
+            check_input_file("--safety", args.safety)
+            load_safety_config(args.safety)     # every problem before the bus opens
+        else:
+            print("warning: no --safety: the packaged safety.toml is in force (limits of the simulated arm; "
+                  "a real arm needs its own, docs/safety.md \"Configuration\")", file=sys.stderr)
+    elif args.safety:
+        raise UserError("--safety: the synthetic worker has no supervisor")
     timing_log = expand_time_pattern(args.timing_log)
-    check_outputs({"--timing-log": timing_log}, inputs={"--config": args.config})
+    check_outputs({"--timing-log": timing_log}, inputs={"--config": args.config, "--safety": args.safety})
     bus = open_bus(args.bus)
     try:
         if args.worker == "controller":
@@ -166,7 +179,8 @@ def run(args: argparse.Namespace) -> int:
         progress = {"auto": True, "on": True, "off": False}[args.progress]
         rt = Runtime(schedule, factory, settings=settings, timing_log=timing_log,
                      duration_s=args.duration, progress=progress,
-                     extra_header={"bus": args.bus, "config": args.config, "worker_kind": args.worker})
+                     extra_header={"bus": args.bus, "config": args.config, "safety": args.safety,
+                                   "worker_kind": args.worker})
         try:
             result = rt.run()
         except UserError:

@@ -41,6 +41,9 @@ FIELDS = [
     Field("loss.time_constant_s", "float", 1.0, "s", "decay of the miss counts", lo=0.01, hi=100.0),
     Field("loss.corroboration_misses", "float", 2.0, "1", "others' misses for lossy timeouts", lo=0.5, hi=1e6),
     Field("sync_window.substeps", "int", 2, "substeps", "latest accepted arrival after the SYNC", lo=0, hi=1000),
+    Field("sync_window.max_late", "int", 2, "1", "late frames of one input within late_window_s that trip "
+          "(1: the first one)", lo=1, hi=16),
+    Field("sync_window.late_window_s", "float", 0.1, "s", "window of sync_window.max_late", lo=1e-3, hi=100.0),
     # a joint range beyond one turn either way means no limit at all
     _v("limits.position_min_rad", (-1.3, -1.1, -0.8), "rad", "lower joint limits", lo=-2 * math.pi, hi=2 * math.pi),
     _v("limits.position_max_rad", (1.3, 1.1, 0.8), "rad", "upper joint limits", lo=-2 * math.pi, hi=2 * math.pi),
@@ -128,4 +131,6 @@ def load_safety_config(path: str | Path | None = None,
                 raise ConfigError("--set", repr(key), "keys must be strings")
             extra[key[len("safety."):] if key.startswith("safety.") else key] = val
         values = SAFETY_SCHEMA.validate({**values, **extra}, "--set")
+        # errors found later (the supervisor checks its rules against the bus schedule) name both
+        return SafetyConfig(MappingProxyType(dict(values)), f"{path} with --set safety.*")
     return SafetyConfig(MappingProxyType(dict(values)), str(path))

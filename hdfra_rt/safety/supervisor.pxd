@@ -92,6 +92,8 @@ cdef struct SafetyParams:
     int32_t stuck_n[SAFETY_N_MON]
     double stuck_act[SAFETY_N_MON]
     int32_t sync_window
+    int32_t late_max                   # late frames of one input within late_window_s that trip
+    double late_window_s
     double hb_timeout_s
     double hb_timeout_lossy_s
     double loss_tau_s
@@ -160,6 +162,8 @@ cdef struct SafetyState:
     uint32_t emcy_prev[SAFETY_MAX_NODES]
     uint64_t rx_errors_prev
     uint64_t rx_bad_prev[SAFETY_N_MON]
+    double late_t[SAFETY_N_MON][SAFETY_WIN]    # each input's late-frame times (a ring)
+    int32_t late_n[SAFETY_N_MON]
     double e2e_t[SAFETY_WIN]
     int32_t e2e_n
     uint64_t buserr_prev
@@ -180,6 +184,7 @@ cdef struct SafetyState:
     double first_limit
     uint64_t checks
     uint64_t trips
+    uint32_t warnings[SAFETY_N_CAUSES]  # below-threshold occurrences per cause (EV_WARNING)
 
 cdef class Supervisor:
     cdef SafetyParams p
@@ -217,6 +222,7 @@ cdef class Supervisor:
     cdef int on_frame(self, uint32_t frame_id, const uint8_t* data, int dlc, double t_s) noexcept nogil
     cdef void on_estop(self, int active, int reason, double t_s) noexcept nogil
     cdef void trip_c(self, int cause, int index, int code, double value, double limit, double t_s) noexcept nogil
+    cdef void _warn(self, int cause, int index, int code, double value, double limit) noexcept nogil
     cdef void _cause(self, int cause, int index, int code, double value, double limit) noexcept nogil
     cdef void _event(self, int kind, int cause, int index, int code, double value, double limit, double t_s) noexcept nogil
     cdef uint32_t _persisting(self, double t) noexcept nogil

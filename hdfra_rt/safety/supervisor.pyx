@@ -74,7 +74,7 @@ CAUSE_TEXT = {
     CAUSE_NONFINITE_OUTPUT: "{target}: non-finite controller output",
     CAUSE_SATURATION: "controller output saturated for {value_ms:.0f} ms (limit {limit_ms:.0f} ms)",
     CAUSE_E2E_ERRORS: "{target}: {value:.0f} E2E rejections within {limit_ms:.0f} ms",
-    CAUSE_LATE_FRAME: "{target}: frame {code} substeps after its SYNC (window {limit:.0f})",
+    CAUSE_LATE_FRAME: "{target}: frame {code} substeps after its SYNC (window {limit:.0f}), late frame {value:.0f} within the late window",
     CAUSE_BUS_ERRORS: "CAN bus errors: {value:.0f} ({target})",
     CAUSE_SENSOR_STUCK: "{target}: reading repeated for {code} samples after moving",
     CAUSE_EXTERNAL: "trip requested: {target}",
@@ -153,9 +153,10 @@ cdef inline int _window_push(double* ring, int32_t* n, double t, int count, int 
 cdef class Supervisor:
     """The compiled safety supervisor (see the module docstring and docs/safety.md).
 
-    ``Supervisor(config=None, *, codec=None, db=None, major_period_s=0.01, substeps=10,
+    ``Supervisor(config=None, *, codec=None, profile=None, major_period_s=0.01, substeps=10,
     current_limit_a=None)``: ``config`` a ``SafetyConfig``, a TOML path or None
-    (packaged ``safety.toml``); ``codec`` an optional ``ControllerCodec`` to gather node
+    (packaged ``safety.toml``); ``profile`` the bus profile (default: the codec's, else the
+    default profile); ``codec`` an optional ``ControllerCodec`` to gather node
     health and rejection counters from (its alive-counter tolerance for the monitored
     inputs and heartbeats is set to ``e2e.max_delta_counter``); ``current_limit_a``
     overrides ``output.current_limit_a`` (pass the controller's
@@ -202,6 +203,16 @@ cdef class Supervisor:
                 raise ConfigError(cfg.source, f"timeouts.{kinds[m]}_s",
                                   f"{p.timeout_s[m]:g} s does not exceed the {name} period {p.period_s[m]:g} s")
         p.sync_window = v["sync_window.substeps"]
+        p.late_max = v["sync_window.max_late"]
+        p.late_window_s = v["sync_window.late_window_s"]
+        for m in range(SAFETY_N_MON):
+            # a stream late frame after frame must reach late_max within the window
+            if p.period_k[m] > 1 and p.late_window_s + 1e-9 < (p.late_max - 1) * p.period_s[m]:
+                from ..errors import ConfigError
+                raise ConfigError(cfg.source, "sync_window.late_window_s",
+                                  f"{p.late_window_s:g} s is shorter than {p.late_max - 1} period{'s' if p.late_max > 2 else ''} of "
+                                  f"{self.input_names[m]} ({p.period_s[m]:g} s): a delayed {self.input_names[m]} "
+                                  f"would never trip")
         p.hb_timeout_s = v["timeouts.heartbeat_s"]
         p.hb_timeout_lossy_s = v["timeouts.heartbeat_lossy_s"]
         p.loss_tau_s = v["loss.time_constant_s"]
@@ -378,6 +389,11 @@ cdef class Supervisor:
         ev.limit = limit
         self.n_events += 1
 
+    cdef void _warn(self, int cause, int index, int code, double value, double limit) noexcept nogil:
+        """An occurrence below its rule's trip threshold: logged and counted, no trip."""
+        self.s.warnings[cause] += 1
+        self._event(EV_WARNING, cause, index, code, value, limit, self.inp.t_s)
+
     cdef void _cause(self, int cause, int index, int code, double value, double limit) noexcept nogil:
         cdef SafetyState* s = &self.s
         cdef double t = self.inp.t_s
@@ -508,7 +524,13 @@ cdef class Supervisor:
                 # an answer to a SYNC the loop sent late (after its own overrun) is late
                 # by the loop, not by the device: the overrun is the timing log's to show
                 if late > p.sync_window + inp.sync_late_substeps:
-                    self._cause(CAUSE_LATE_FRAME, m, late, late, p.sync_window)
+                    # one late frame warns (a real device would have dropped it: a loss);
+                    # late_max of one input within the window trip (docs/safety.md)
+                    hits = _window_push(&s.late_t[m][0], &s.late_n[m], t, 1, p.late_max, p.late_window_s)
+                    if hits >= p.late_max:
+                        self._cause(CAUSE_LATE_FRAME, m, late, hits, p.sync_window)
+                    else:
+                        self._warn(CAUSE_LATE_FRAME, m, late, hits, p.sync_window)
             s.last_t[m] = t
             s.seen[m] = 1
             if m < 3:
@@ -660,7 +682,7 @@ cdef class Supervisor:
             if hits >= p.e2e_max:
                 self._cause(CAUSE_E2E_ERRORS, j, <int>de, hits, p.e2e_window_s)
             else:
-                self._event(EV_WARNING, CAUSE_E2E_ERRORS, j, <int>de, hits, p.e2e_window_s, t)
+                self._warn(CAUSE_E2E_ERRORS, j, <int>de, hits, p.e2e_window_s)
         for m in range(SAFETY_N_MON):
             s.rx_bad_prev[m] = inp.rx_bad[m]
         if inp.bus_off != s.busoff_prev or inp.error_passive != s.passive_prev:
@@ -954,10 +976,17 @@ cdef class Supervisor:
 
     def results(self):
         """The run JSON's ``safety`` object: {tripped, trips, first, events, events_dropped,
-        following_error}."""
+        warnings, following_error, config} (config: the TOML it ran with)."""
         return {"tripped": self.s.trips > 0, "trips": int(self.s.trips), "state": STATE_NAMES[self.s.state],
                 "first": self.first_cause(), "events": self.events(), "events_dropped": self.events_dropped,
-                "following_error": self.following_error()}
+                "warnings": self.warnings(), "following_error": self.following_error(),
+                "config": self.config.source}
+
+    def warnings(self):
+        """Occurrences below their rule's trip threshold, per cause (a single late frame,
+        a single integrity error): {cause: count}, the causes that had any."""
+        cdef int c
+        return {CAUSE_NAMES[c]: int(self.s.warnings[c]) for c in range(SAFETY_N_CAUSES) if self.s.warnings[c]}
 
     def following_error(self):
         """The following-error rule's figures (what its margins are chosen from): window

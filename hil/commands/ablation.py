@@ -17,7 +17,7 @@ from hdfra_rt.cli_common import write_json
 from hdfra_rt.config.controller import load_controller_config
 
 from ..harness import run_case
-from ..options import add_common, check_duration, load_configs, split_overrides
+from ..options import add_common, check_duration, load_configs, load_safety, split_overrides
 from ..progress import Progress
 
 
@@ -93,6 +93,7 @@ def select_rows(names: str | None) -> list[Row]:
 
 def run(args: argparse.Namespace) -> int:
     plant, _ctrl = load_configs(args)
+    safety = load_safety(args)
     base = split_overrides(args.set_)[1]
     duration = check_duration(args.duration)
     scenarios = args.scenario or ["paper-nominal"]
@@ -106,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
             try:
                 res = run_case("cc", scen, transport=args.transport, mode=args.mode, plant_params=plant,
                                ctrl_cfg=cfg, duration_s=duration, seed=args.seed, channel=args.channel,
-                               faults=args.fault, progress=lambda f, i=i, n=row.name: bar.update(i + f, f"{n} {scen}"))
+                               faults=args.fault, safety_cfg=safety, progress=lambda f, i=i, n=row.name: bar.update(i + f, f"{n} {scen}"))
                 m = res.summary["metrics"]
                 item = {"rmse_ss_rad": m["rmse_ss_rad"], "iater_ss": m["iater_ss"], "diverged": False}
             except FloatingPointError:

@@ -14,7 +14,7 @@ from hdfra_rt.cli_common import write_json
 from hdfra_rt.cli_outputs import check_outputs
 
 from ..harness import run_case
-from ..options import add_common, add_duration, check_capture, check_duration, load_configs
+from ..options import add_common, add_duration, check_capture, check_duration, load_configs, load_safety
 from ..progress import Progress
 from ..scenarios import SCENARIOS
 
@@ -40,12 +40,13 @@ def add_subparser(subparsers) -> None:
 def input_files(args: argparse.Namespace) -> dict:
     """The files a HIL command reads (no output may overwrite one)."""
     traj = getattr(args, "trajectory", None)
-    return {"--config": args.config, "--plant": args.plant,
+    return {"--config": args.config, "--plant": args.plant, "--safety": args.safety,
             "--trajectory": traj if traj and traj.lower().endswith(".csv") else None}
 
 
 def run(args: argparse.Namespace) -> int:
     plant, ctrl = load_configs(args)
+    safety = load_safety(args)
     duration = check_duration(args.duration)
     check_capture(args.capture)
     check_outputs({"--json": args.json, "--capture": args.capture, "--timing-log": args.timing_log},
@@ -55,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
                       plant_params=plant, ctrl_cfg=ctrl, trajectory=args.trajectory, duration_s=duration,
                       seed=args.seed, channel=args.channel, capture=args.capture,
                       rt_priority=args.rt_priority, faults=args.fault or None, progress=bar.update,
-                      timing_log=args.timing_log)
+                      timing_log=args.timing_log, safety_cfg=safety)
     bar.close()
     summary = result.summary
     if args.json != "-":
@@ -83,6 +84,10 @@ def run(args: argparse.Namespace) -> int:
         first = (summary.get("safety") or {}).get("first")
         if first:
             print(f"  safety: tripped at t = {first['t_s']:.3f} s: {first['cause']} ({first.get('text')})")
+        warnings = (summary.get("safety") or {}).get("warnings")
+        if warnings:
+            print("  safety warnings (below their trip thresholds): "
+                  + ", ".join(f"{k} {v}" for k, v in sorted(warnings.items())))
         if args.timing_log:
             print(f"  timing log: {args.timing_log}")
     return 0

@@ -26,7 +26,8 @@ from hdfra_rt.cli_outputs import check_outputs
 from hdfra_rt.errors import UserError
 
 from ..harness import run_case
-from ..options import add_common, add_duration, check_capture, check_duration, load_configs, split_overrides
+from ..options import (add_common, add_duration, check_capture, check_duration, load_configs, load_safety,
+                       split_overrides)
 from ..progress import Progress
 from ..report import check_bars, format_bars, format_table, paper_json, plot_results
 
@@ -68,13 +69,14 @@ def case_plan(plant, ctrl, args) -> list[tuple[str, str, str, object]]:
 
 def run(args: argparse.Namespace) -> int:
     plant, ctrl = load_configs(args)
+    safety = load_safety(args)
     duration = check_duration(args.duration)
     out_dir = args.out or os.path.join("out", "table5")
     check_capture(args.capture)
     if args.capture and args.transport == "direct":
         raise UserError("--capture needs a bus transport (virtual or socketcan)")
     check_outputs({"--json": args.json, "--capture": args.capture}, {"--out": out_dir},
-                  inputs={"--config": args.config, "--plant": args.plant})
+                  inputs={"--config": args.config, "--plant": args.plant, "--safety": args.safety})
     plan = case_plan(plant, ctrl, args)
     runs, results, extra, plots_by_scenario = [], {}, [], {}
     bar = Progress("table5", total=len(plan), enabled=not args.no_progress)
@@ -99,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
             timing_log = os.path.join(out_dir, f"timing_{name}_{scen}.htl")
         result = run_case(ctl, scen, transport=args.transport, mode=args.mode, plant_params=plant,
                           ctrl_cfg=cfg, duration_s=duration, seed=args.seed, channel=args.channel,
-                          capture=capture, rt_priority=args.rt_priority, timing_log=timing_log,
+                          capture=capture, rt_priority=args.rt_priority, timing_log=timing_log, safety_cfg=safety,
                           progress=lambda f, i=i, s=scen, c=name: bar.update(i + f, f"{c} {s}"))
         if capture:
             result.summary["capture"] = capture

@@ -114,6 +114,18 @@ CASES = [
      "is not a whole multiple of the plant's integrator step"),
     ("hdfra-hil", ["plant", "--bus", "virtual:x", "--substeps", "3"], 2,
      "is not a whole multiple of the plant's integrator step"),
+    # --- the safety supervisor's configuration
+    ("hdfra-hil", ["run", "--safety", "{tmp}/missing.toml"], 2, "missing.toml: no such file"),
+    ("hdfra-hil", ["table5", "--safety", "{dir}", "--out", "{tmp}"], 2, "is a folder, expected a TOML file"),
+    ("hdfra-hil", ["run", "--safety", "{bad_toml}"], 2, "malformed TOML"),
+    ("hdfra-hil", ["run", "--set", "safety.sync_window.max_lat=1"], 2, "unknown key (did you mean sync_window.max_late?)"),
+    ("hdfra-hil", ["run", "--set", "safety.sync_window.max_late=0"], 2, "sync_window.max_late: value 0 violates"),
+    ("hdfra-hil", ["run", "--transport", "virtual", "--set", "safety.sync_window.late_window_s=0.005"], 2,
+     "a delayed EncoderJ1 would never trip"),
+    ("hdfra-rt", ["run", "--bus", "virtual:x", "--worker", "synthetic", "--safety", "{file}"], 2,
+     "the synthetic worker has no supervisor"),
+    ("hdfra-rt", ["run", "--bus", "virtual:x", "--config", "{file}", "--safety", "{tmp}/missing.toml"], 2,
+     "no such file"),
 ]
 
 

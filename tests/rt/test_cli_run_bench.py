@@ -31,7 +31,10 @@ def test_run_with_no_devices_on_the_bus_is_a_clear_error(tmp_path, capsys):
         del os.environ["HDFRA_BOOT_TIMEOUT_S"]
     err = capsys.readouterr().err
     assert rc == 2 and "never appeared within" in err and "ValveJ1" in err
-    assert err.count("\n") == 1
+    lines = err.splitlines()
+    # the error, and before it the warning that no site safety file was given
+    assert [ln for ln in lines if not ln.startswith("warning:")] == [lines[-1]] and lines[-1].startswith("error: ")
+    assert any(ln.startswith("warning: no --safety") for ln in lines)
 
 
 def test_run_with_controller_hook(tmp_path, capsys, monkeypatch):

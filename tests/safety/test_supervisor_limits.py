@@ -4,6 +4,8 @@ import math
 
 import pytest
 
+from hdfra_rt.errors import ConfigError
+from hdfra_rt.safety.config import load_safety_config
 from hdfra_rt.safety.supervisor import SAFETY_TRIPPED
 
 from .synth import Traffic, trip_delay
@@ -141,23 +143,91 @@ def test_stuck_pressure_reading():
     assert trip_delay(tr, 2.0) <= 0.0125
 
 
-def test_late_frames_outside_sync_window():
-    tr = Traffic()
+def _delay_from(onset_s, substeps):
+    """Every frame from onset_s on arrives ``substeps`` substeps after its SYNC."""
     queue = []
 
-    def delay(k, t, frames):                 # every frame 5 substeps late from 2 s
-        if t < 2.0 - 1e-12:
+    def hook(k, t, frames):
+        if t < onset_s - 1e-12:
             return frames
-        queue.append((k + 5, frames))
+        queue.append((k + substeps, frames))
         out = []
         while queue and queue[0][0] <= k:
             out += queue.pop(0)[1]
         return out
-    tr.frame_hooks.append(delay)
+    return hook
+
+
+def _stall_at(k0, substeps):
+    """The devices stall once: the frames of substeps k0 .. k0+substeps-1 all come at
+    k0+substeps (a plant process held off its CPU), on time before and after."""
+    queue = []
+
+    def hook(k, t, frames):
+        if k0 <= k < k0 + substeps:
+            queue.append(frames)
+            return []
+        if k == k0 + substeps:
+            return [f for q in queue for f in q] + frames
+        return frames
+    return hook
+
+
+def strict_late():
+    return load_safety_config(overrides={"sync_window.max_late": 1})
+
+
+def test_a_delayed_stream_trips_on_its_second_late_frame():
+    tr = Traffic()
+    tr.frame_hooks.append(_delay_from(2.0, 5))
     tr.run(2.1, stop_on_trip=True)
     f = tr.sup.first_cause()
-    assert f["cause"] == "late_frame" and f["code"] == 5
-    assert trip_delay(tr, 2.0) <= 0.015
+    assert f["cause"] == "late_frame" and f["code"] == 5 and f["value"] == 2
+    # the second late frame of one input: one period (10 ms, the encoders) after the
+    # first, which comes at most a period + the delay after the onset
+    assert trip_delay(tr, 2.0) <= 0.010 + 0.010 + 0.005 + 1e-9
+    assert tr.sup.warnings()["late_frame"] >= 1        # the first late frames warned
+
+
+def test_one_late_frame_per_input_is_a_warning_not_a_trip():
+    """A single stall of the devices (5 substeps): each input's frame of that burst is
+    late once, as a lost frame would be on a real CiA 301 bus (a device does not send a
+    synchronous PDO after its window); warned and counted, no trip."""
+    tr = Traffic()
+    tr.frame_hooks.append(_stall_at(2000, 5))
+    tr.run(2.3)
+    assert tr.t_trip is None, tr.sup.first_cause()
+    late = [e for e in tr.sup.events() if e["kind"] == "warning" and e["cause"] == "late_frame"]
+    assert late and all(e["code"] > 2 for e in late)
+    assert len({e["target"] for e in late}) == len(late)          # once per input
+    assert tr.sup.warnings()["late_frame"] == len(late)
+
+
+def test_max_late_1_trips_on_the_first_late_frame():
+    tr = Traffic(strict_late())
+    tr.frame_hooks.append(_stall_at(2000, 5))
+    tr.run(2.1, stop_on_trip=True)
+    assert tr.sup.first_cause()["cause"] == "late_frame"
+    assert trip_delay(tr, 2.0) <= 0.005 + 1e-9
+
+
+def test_two_stalls_further_apart_than_the_late_window_do_not_trip():
+    tr = Traffic()
+    tr.frame_hooks.append(_stall_at(2000, 5))
+    tr.frame_hooks.append(_stall_at(2150, 5))      # 150 ms later: outside the 100 ms window
+    tr.run(2.3)
+    assert tr.t_trip is None, tr.sup.first_cause()
+    tr = Traffic()
+    tr.frame_hooks.append(_stall_at(2000, 5))
+    tr.frame_hooks.append(_stall_at(2050, 5))      # 50 ms later: inside it
+    tr.run(2.3, stop_on_trip=True)
+    assert tr.sup.first_cause()["cause"] == "late_frame"
+
+
+def test_a_late_window_no_delayed_stream_could_fill_is_refused():
+    # 2 late frames of a 50 Hz valve status need 20 ms: a 10 ms window never sees them
+    with pytest.raises(ConfigError, match="late_window_s.*ValveStatus.*never trip"):
+        Traffic(load_safety_config(overrides={"sync_window.late_window_s": 0.01}))
 
 
 def _corrupt(names, onset, every=1):
@@ -237,24 +307,17 @@ def test_answers_to_syncs_sent_late_by_the_loop_are_on_time():
     """After an overrun the loop sends the skipped substeps' SYNCs late (hdfra_rt.node):
     their answers arrive as many substeps after the schedule's SYNC, on time for the SYNC
     that asked. Said so (``sync_late_substeps``), the window allows for it; the same
-    frames with nothing said are late."""
-    def run(say):
-        tr = Traffic()
-        queue = []
-
-        def stall(k, t, frames):             # a 4-substep stall at 2 s: frames of 2.000-2.003 s come at 2.004
-            if 2000 <= k < 2004:
-                queue.append(frames)
-                return []
-            if k == 2004:
-                return [f for q in queue for f in q] + frames
-            return frames
-        tr.frame_hooks.append(stall)
+    frames with nothing said are late (warned; with max_late = 1, a trip)."""
+    def run(say, config=None):
+        tr = Traffic(config)
+        tr.frame_hooks.append(_stall_at(2000, 4))    # frames of 2.000-2.003 s come at 2.004
         if say:
             tr.sync_late = lambda k: 4 if 2004 <= k <= 2006 else 0
         tr.run(2.1, stop_on_trip=True)
         return tr
 
-    assert run(say=True).t_trip is None
-    late = run(say=False)
-    assert late.sup.first_cause()["cause"] == "late_frame"
+    for config in (None, strict_late()):
+        on_time = run(say=True, config=config)
+        assert on_time.t_trip is None and "late_frame" not in on_time.sup.warnings()
+    assert run(say=False).sup.warnings()["late_frame"] >= 1
+    assert run(say=False, config=strict_late()).sup.first_cause()["cause"] == "late_frame"
