@@ -341,6 +341,8 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_run
     if on_runtime is not None:
         on_runtime(rt)                  # e.g. the plant process's watcher may stop it
     result = rt.run()
+    if not timing_log:
+        path = settle_timing_log(path)
     if result.stop_reason == "signal":
         _raise_for_signal(result.signal)
     if result.stop_reason != "done":
@@ -364,11 +366,33 @@ def default_timing_dir(mode: str, ram_dir: str = RAM_DIR) -> str:
     """A new folder for a run's timing log when none was asked for. In real time it is in
     RAM (``ram_dir``, where there is one): on a virtual machine the log writer's flushes to
     its disk stalled the plant's CPU for milliseconds and tripped runs (docs/hil.md, "What
-    stalls the plant"); lockstep does not care."""
+    stalls the plant"); lockstep does not care. After the run the log moves to disk
+    (``settle_timing_log``)."""
     base = None
     if mode == "realtime" and os.path.isdir(ram_dir) and os.access(ram_dir, os.W_OK):
         base = ram_dir
     return tempfile.mkdtemp(prefix="hdfra-timing-", dir=base)
+
+
+def settle_timing_log(path: str, ram_dir: str = RAM_DIR) -> str:
+    """A run's own timing log, written in RAM while the run needed it there, moves to the
+    ordinary temporary folder once the run is over: RAM is the machine's, and a campaign
+    of real-time runs would hold ~0.8 MB of it per 10 s run until a restart. Returns where
+    the log now is (where it was, if it cannot move: it is never lost)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.dirname(folder) != os.path.abspath(ram_dir):
+        return path
+    try:
+        dest = tempfile.mkdtemp(prefix="hdfra-timing-")
+        if os.path.dirname(os.path.abspath(dest)) == os.path.abspath(ram_dir):   # TMPDIR is the RAM
+            os.rmdir(dest)
+            return path
+        moved = shutil.move(path, os.path.join(dest, os.path.basename(path)))
+    except OSError:
+        return path
+    with contextlib.suppress(OSError):
+        os.rmdir(folder)
+    return moved
 
 
 def _raise_for_signal(name: str | None) -> None:

@@ -150,3 +150,33 @@ def test_a_real_time_runs_own_timing_log_is_kept_in_ram(tmp_path):
     assert os.path.dirname(default_timing_dir("lockstep", str(ram))) != str(ram)
     # no RAM folder: the ordinary temporary folder
     assert os.path.isdir(default_timing_dir("realtime", str(tmp_path / "absent")))
+
+
+def test_a_finished_runs_timing_log_leaves_the_ram_for_the_temporary_folder(tmp_path, monkeypatch):
+    """Once the run is over its log moves out of RAM (a campaign of real-time runs would
+    otherwise hold ~0.8 MB each until a restart), whole, and the run names the new place;
+    a log that cannot move stays where it is."""
+    import os
+    import tempfile
+
+    from hil.bus_harness import default_timing_dir, settle_timing_log
+
+    ram, disk = tmp_path / "shm", tmp_path / "disk"
+    ram.mkdir()
+    disk.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(disk))
+    log = os.path.join(default_timing_dir("realtime", str(ram)), "run.htl")
+    with open(log, "wb") as fh:
+        fh.write(b"x" * 1000)
+    moved = settle_timing_log(log, str(ram))
+    assert os.path.dirname(os.path.dirname(moved)) == str(disk) and open(moved, "rb").read() == b"x" * 1000
+    assert os.listdir(ram) == []                              # the RAM folder is gone too
+    # a log the caller placed (--timing-log) or outside the RAM folder is left alone
+    elsewhere = tmp_path / "mine.htl"
+    elsewhere.write_bytes(b"y")
+    assert settle_timing_log(str(elsewhere), str(ram)) == str(elsewhere)
+    # nowhere to go: it stays
+    log2 = os.path.join(default_timing_dir("realtime", str(ram)), "run.htl")
+    open(log2, "wb").close()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "absent"))
+    assert settle_timing_log(log2, str(ram)) == log2 and os.path.exists(log2)
