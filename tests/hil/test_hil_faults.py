@@ -79,15 +79,17 @@ def test_no_fault_no_trip(profile):
     assert res.summary["faults"] == []
 
 
-#: known gap, measured: on cia, 5 % loss costs J2/J3 2.5-5x their lossless RMSE_ss (e.g.
-#: 3.36/5.59/8.45 vs 3.17/2.21/2.87 e-4 rad): its encoders send at 100 Hz and the valve
-#: commands at 500 Hz, so one lost frame is a longer gap than on hdfra-e2e. Not a trip.
+#: known gap, measured: on cia, 5 % loss costs J2/J3 5-12x their lossless RMSE_ss (seeds
+#: 0-2). Not the encoders' rate (100 Hz on every profile) but cia's valve commands at
+#: 500 Hz: cia-shared, the same devices with the setpoints in one 1 kHz frame, stays
+#: within 1.01x under the same loss (docs/safety.md, "Known gap"). Not a trip.
 CIA_LOSS_GAP = pytest.mark.xfail(reason="cia: 5 % loss degrades J2/J3 beyond 2x (known gap, docs/safety.md)",
                                  strict=False)
 
 
 @pytest.mark.parametrize("profile, seed", [pytest.param("cia", 0, marks=CIA_LOSS_GAP),
-                                           pytest.param("cia", 1, marks=CIA_LOSS_GAP), ("hdfra-e2e", 2)])
+                                           pytest.param("cia", 1, marks=CIA_LOSS_GAP), ("hdfra-e2e", 2),
+                                           ("cia-shared", 0), ("cia-shared", 1)])
 def test_five_percent_random_drops_keep_tracking_without_a_trip(profile, seed):
     """5 % of every device frame lost (encoders, pressures, strains, status, heartbeats),
     three different loss patterns: no trip, and RMSE_ss within twice the lossless run's."""
