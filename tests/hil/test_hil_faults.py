@@ -51,8 +51,8 @@ CIA_FAULTS = [
 CASES = [("hdfra-e2e", f) for f in FAULTS] + [("cia", f) for f in CIA_FAULTS]
 
 
-def cfg(profile):
-    return load_controller_config(overrides={"bus.profile": profile})
+def cfg(profile, **overrides):
+    return load_controller_config(overrides={"bus.profile": profile, **overrides})
 
 
 @pytest.mark.parametrize("profile, spec", CASES, ids=[f"{p}-{f}" for p, f in CASES])
@@ -82,21 +82,25 @@ def test_no_fault_no_trip(profile):
 #: known gap, measured: on cia, 5 % loss costs J2/J3 5-12x their lossless RMSE_ss (seeds
 #: 0-2). Not the encoders' rate (100 Hz on every profile) but cia's valve commands at
 #: 500 Hz: cia-shared, the same devices with the setpoints in one 1 kHz frame, stays
-#: within 1.01x under the same loss (docs/safety.md, "Known gap"). Not a trip.
+#: within 1.01x under the same loss (docs/safety.md, "Known gap"). Not a trip. On cia the
+#: FHS's prediction of each pressure sample over its age closes it too (within 1.25x), at a
+#: lossless cost on J2/J3 (+30-40 %): the option, not the default.
+PREDICTED = {"fhs.predict_sample_age": True}
 CIA_LOSS_GAP = pytest.mark.xfail(reason="cia: 5 % loss degrades J2/J3 beyond 2x (known gap, docs/safety.md)",
                                  strict=False)
 
 
-@pytest.mark.parametrize("profile, seed", [pytest.param("cia", 0, marks=CIA_LOSS_GAP),
-                                           pytest.param("cia", 1, marks=CIA_LOSS_GAP), ("hdfra-e2e", 2),
-                                           ("cia-shared", 0), ("cia-shared", 1)])
-def test_five_percent_random_drops_keep_tracking_without_a_trip(profile, seed):
+@pytest.mark.parametrize("profile, seed, overrides", [
+    pytest.param("cia", 0, {}, marks=CIA_LOSS_GAP), pytest.param("cia", 1, {}, marks=CIA_LOSS_GAP),
+    ("hdfra-e2e", 2, {}), ("cia-shared", 0, {}), ("cia-shared", 1, {}), ("cia", 0, PREDICTED), ("cia", 1, PREDICTED)],
+    ids=["cia-0", "cia-1", "hdfra-e2e-2", "cia-shared-0", "cia-shared-1", "cia-predicted-0", "cia-predicted-1"])
+def test_five_percent_random_drops_keep_tracking_without_a_trip(profile, seed, overrides):
     """5 % of every device frame lost (encoders, pressures, strains, status, heartbeats),
-    three different loss patterns: no trip, and RMSE_ss within twice the lossless run's."""
+    different loss patterns: no trip, and RMSE_ss within twice the lossless run's."""
     nominal = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0, seed=seed,
-                       ctrl_cfg=cfg(profile))
+                       ctrl_cfg=cfg(profile, **overrides))
     lossy = run_case("cc", "paper-nominal", transport="virtual", duration_s=4.0, faults=["drop:0.05"],
-                     seed=seed, ctrl_cfg=cfg(profile))
+                     seed=seed, ctrl_cfg=cfg(profile, **overrides))
     assert not lossy.summary["safety"]["tripped"], lossy.summary["safety"]["first"]
     a, b = lossy.summary["metrics"]["rmse_ss_rad"], nominal.summary["metrics"]["rmse_ss_rad"]
     assert all(x <= 2.0 * y for x, y in zip(a, b)), (a, b)
