@@ -10,10 +10,11 @@ import sys
 
 from hdfra_rt.cli_common import write_json
 from hdfra_rt.config.controller import load_controller_config
+from hdfra_rt.errors import UserError
 
 from ..baseline_tuning import BUDGET, PROCEDURE, tune
 from ..harness import run_case
-from ..options import check_duration, split_overrides
+from ..options import check_duration, safety_overrides, split_overrides
 from ..plant.params import load_plant_params
 from ..progress import Progress
 
@@ -33,14 +34,14 @@ def add_subparser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     duration = check_duration(args.duration)
+    if safety_overrides(args.set_):
+        raise UserError("--set safety.*: fair-baselines tunes on the direct transport, which has no supervisor")
     base = split_overrides(args.set_)[1]
     load_controller_config(args.config, base)             # input errors before the long run
     plant = load_plant_params()
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     for name in names:
         if name not in ("adrc", "pid"):
-            from hdfra_rt.errors import UserError
-
             raise UserError(f"--controllers: {name!r} has no tuning procedure (adrc, pid)")
 
     def one(controller, overrides):

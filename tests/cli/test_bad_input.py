@@ -122,6 +122,7 @@ CASES = [
     ("hdfra-hil", ["run", "--set", "safety.sync_window.max_late=0"], 2, "sync_window.max_late: value 0 violates"),
     ("hdfra-hil", ["run", "--transport", "virtual", "--set", "safety.sync_window.late_window_s=0.005"], 2,
      "a delayed EncoderJ1 would never trip"),
+    ("hdfra-hil", ["fair-baselines", "--set", "safety.sync_window.max_late=1"], 2, "which has no supervisor"),
     ("hdfra-rt", ["run", "--bus", "virtual:x", "--worker", "synthetic", "--safety", "{file}"], 2,
      "the synthetic worker has no supervisor"),
     ("hdfra-rt", ["run", "--bus", "virtual:x", "--config", "{file}", "--safety", "{tmp}/missing.toml"], 2,
