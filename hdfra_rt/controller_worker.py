@@ -39,7 +39,7 @@ def make_controller_worker(bus, config, schedule, *, boot_timeout_s=None, boot_s
     """boot_timeout_s: the boot wait of commissioning (None: HDFRA_BOOT_TIMEOUT_S, else
     bus.boot_timeout_s; 0: forever); boot_status(line) gets commissioning's status line (the
     nodes still missing) at most every boot_status_every_s meanwhile; safety: the
-    supervisor's TOML (None: the packaged safety.toml)."""
+    supervisor's SafetyConfig or TOML path (None: the packaged safety.toml)."""
     from .can.bus import CanBus
     from .can.codec import ControllerCodec
     from .config.controller import load_controller_config

@@ -51,7 +51,7 @@ def add_common(p: argparse.ArgumentParser) -> None:
 
 def split_overrides(items: list[str]) -> tuple[dict, dict]:
     """--set items -> (plant overrides, controller overrides); safety.* ones are
-    safety_overrides()'."""
+    safety_overrides()'s."""
     plant, ctrl = {}, {}
     for text in items:
         key, value = parse_set_option(text)
@@ -71,13 +71,8 @@ def split_overrides(items: list[str]) -> tuple[dict, dict]:
 
 
 def safety_overrides(items: list[str]) -> dict:
-    """The --set safety.<key>=<value> items, keyed without the prefix."""
-    out = {}
-    for text in items:
-        key, value = parse_set_option(text)
-        if key.startswith("safety."):
-            out[key[len("safety."):]] = value
-    return out
+    """The --set safety.<key>=<value> items (load_safety_config takes the prefix off)."""
+    return dict(kv for kv in map(parse_set_option, items) if kv[0].startswith("safety."))
 
 
 def load_safety(args: argparse.Namespace):

@@ -119,12 +119,14 @@ def load_controller_hook() -> Any:
     return fn
 
 
-def _make_controller(make_worker: Any, bus: Any, args: argparse.Namespace, schedule: Any) -> Any:
+def _make_controller(make_worker: Any, bus: Any, args: argparse.Namespace, schedule: Any,
+                     safety: Any = None) -> Any:
     """The controller hook with the boot wait of --boot-timeout (0: forever, a status
     line on stderr meanwhile), for a hook that takes it (the packaged one does; the
-    hook contract of docs/deploy.md is (bus, config, schedule))."""
+    hook contract of docs/deploy.md is (bus, config, schedule)); ``safety``: the
+    SafetyConfig loaded from --safety, for a hook that takes it."""
     params = inspect.signature(make_worker).parameters
-    extra = {"safety": args.safety} if args.safety else {}
+    extra = {"safety": safety} if safety is not None else {}
     if extra and "safety" not in params:
         raise UserError("--safety: this controller hook takes no safety configuration")
     if "boot_timeout_s" not in params:
@@ -149,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
     settings = RtSettings(priority=args.rt_priority, cpu=args.cpu, mlock=args.mlock,
                           require_rt=args.require_rt)
     settings.validate()
+    safety = None
     if args.worker == "controller":
         make_worker = load_controller_hook()
         if not args.config:
@@ -158,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
             from ..safety.config import load_safety_config
 
             check_input_file("--safety", args.safety)
-            load_safety_config(args.safety)     # every problem before the bus opens
+            safety = load_safety_config(args.safety)     # every problem before the bus opens
         else:
             print("warning: no --safety: the packaged safety.toml is in force (limits of the simulated arm; "
                   "a real arm needs its own, docs/safety.md \"Configuration\")", file=sys.stderr)
@@ -169,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     bus = open_bus(args.bus)
     try:
         if args.worker == "controller":
-            factory = lambda s: _make_controller(make_worker, bus, args, s)  # noqa: E731
+            factory = lambda s: _make_controller(make_worker, bus, args, s, safety)  # noqa: E731
         else:
             def factory(s: Schedule) -> Any:
                 from ..rt.bench_worker import SyntheticWorker
