@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 import time
@@ -340,9 +342,11 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_run
                  max_cycles=n, progress=False, clock=clock)
     if on_runtime is not None:
         on_runtime(rt)                  # e.g. the plant process's watcher may stop it
-    result = rt.run()
-    if not timing_log:
-        path = settle_timing_log(path)
+    try:
+        result = rt.run()
+    finally:
+        if not timing_log:              # out of RAM however the loop ended
+            path = settle_timing_log(path)
     if result.stop_reason == "signal":
         _raise_for_signal(result.signal)
     if result.stop_reason != "done":
@@ -360,6 +364,7 @@ def _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress, on_run
 
 
 RAM_DIR = "/dev/shm"
+TIMING_DIR_PREFIX = "hdfra-timing-"
 
 
 def default_timing_dir(mode: str, ram_dir: str = RAM_DIR) -> str:
@@ -368,10 +373,63 @@ def default_timing_dir(mode: str, ram_dir: str = RAM_DIR) -> str:
     its disk stalled the plant's CPU for milliseconds and tripped runs (docs/hil.md, "What
     stalls the plant"); lockstep does not care. After the run the log moves to disk
     (``settle_timing_log``)."""
-    base = None
     if mode == "realtime" and os.path.isdir(ram_dir) and os.access(ram_dir, os.W_OK):
-        base = ram_dir
-    return tempfile.mkdtemp(prefix="hdfra-timing-", dir=base)
+        for pid, moved in settle_orphan_timing_logs(ram_dir):
+            who = f"process {pid}" if pid is not None else "an older hdfra"
+            print(f"hdfra-hil: the timing log of an earlier real-time run ({who}, which ended "
+                  f"before it could move its log out of RAM) is now {moved}", file=sys.stderr)
+        # the writer's pid in the name: a later run can tell a dead run's log from a live one's
+        return tempfile.mkdtemp(prefix=f"{TIMING_DIR_PREFIX}{os.getpid()}-", dir=ram_dir)
+    return tempfile.mkdtemp(prefix=TIMING_DIR_PREFIX)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:             # someone else's live process
+        return True
+    return True
+
+
+def settle_orphan_timing_logs(ram_dir: str = RAM_DIR, quiet_s: float = 60.0) -> list[tuple[int | None, str]]:
+    """Real-time logs a killed run left in RAM (SIGKILL, a crash: the dead process could not
+    move them) move to the temporary folder, like any finished run's: never deleted, they are
+    what explains how that run ended. A folder whose writer is alive (a run going on now), or
+    that changed in the last ``quiet_s``, is left alone. Returns (pid, new path) of each log
+    moved (pid None: a folder named before the pid was in its name)."""
+    moved = []
+    now = time.time()
+    try:
+        names = os.listdir(ram_dir)
+    except OSError:
+        return moved
+    for name in sorted(names):
+        # hdfra-timing-<pid>-<random>; before the pid was in the name, hdfra-timing-<random>
+        m = re.fullmatch(re.escape(TIMING_DIR_PREFIX) + r"(?:(\d+)-)?\w+", name)
+        folder = os.path.join(ram_dir, name)
+        if m is None or not os.path.isdir(folder):
+            continue
+        pid = int(m.group(1)) if m.group(1) else None
+        if pid is not None and _pid_alive(pid):
+            continue
+        try:
+            logs = sorted(os.listdir(folder))
+            # and quiet for a while: a live run's writer (one in another pid namespace
+            # sharing this RAM) touches its log every flush, and must not lose it to a move
+            if any(now - os.stat(f).st_mtime < quiet_s for f in [folder] + [os.path.join(folder, n) for n in logs]):
+                continue
+        except OSError:
+            continue
+        if not logs:
+            with contextlib.suppress(OSError):
+                os.rmdir(folder)
+        for log in logs:
+            new = settle_timing_log(os.path.join(folder, log), ram_dir)
+            if new != os.path.join(folder, log):
+                moved.append((pid, new))
+    return moved
 
 
 def settle_timing_log(path: str, ram_dir: str = RAM_DIR) -> str:

@@ -180,3 +180,55 @@ def test_a_finished_runs_timing_log_leaves_the_ram_for_the_temporary_folder(tmp_
     open(log2, "wb").close()
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "absent"))
     assert settle_timing_log(log2, str(ram)) == log2 and os.path.exists(log2)
+
+
+def test_a_killed_runs_timing_log_leaves_the_ram_at_the_next_real_time_run(tmp_path, monkeypatch, capsys):
+    """A run killed outright cannot move its log; the next real-time run does, and says
+    where it went. The log of a run still going on (its process alive, or its folder
+    written to lately) stays where its writer expects it."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+    import time
+
+    from hil.bus_harness import default_timing_dir
+
+    ram, disk = tmp_path / "shm", tmp_path / "disk"
+    ram.mkdir()
+    disk.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(disk))
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead_pid = int(dead.stdout)
+
+    def left_by(pid, age_s, suffix, content=b"killed run"):
+        folder = ram / f"hdfra-timing-{pid}-{suffix}"
+        folder.mkdir()
+        (folder / "run.htl").write_bytes(content)
+        t = time.time() - age_s
+        for p in (folder / "run.htl", folder):
+            os.utime(p, (t, t))
+        return folder
+
+    killed = left_by(dead_pid, 600, "a1b2c3_x")
+    recent = left_by(dead_pid, 1, "d4e5f6_y")        # its writer gone too, but written a second ago
+    live = left_by(os.getpid(), 600, "g7h8i9_z")
+    foreign = ram / "something-else"
+    foreign.mkdir()
+    legacy = ram / "hdfra-timing-q1w2e3r4"               # named before the pid was in the name
+    legacy.mkdir()
+    (legacy / "run.htl").write_bytes(b"older run")
+    for p in (legacy / "run.htl", legacy):
+        os.utime(p, (time.time() - 600, time.time() - 600))
+
+    mine = default_timing_dir("realtime", str(ram))
+
+    assert not killed.exists() and not legacy.exists()
+    moved = {p.read_bytes(): p for p in disk.rglob("run.htl")}
+    assert sorted(moved) == [b"killed run", b"older run"]
+    err = capsys.readouterr().err
+    assert f"process {dead_pid}" in err and str(moved[b"killed run"]) in err and str(moved[b"older run"]) in err
+    assert recent.exists() and live.exists() and foreign.exists()
+    # the new run's own folder names its writer, so the next run can judge it the same way
+    assert os.path.basename(mine).startswith(f"hdfra-timing-{os.getpid()}-")
