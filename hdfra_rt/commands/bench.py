@@ -2,8 +2,8 @@
 [--repeat N] [--bus unixcan|socketcan:IFACE|virtual] [--compare-python-path]`.
 
 Aggregates the benchmark sections, each provided by a function imported lazily:
-codec: hdfra_rt.bench_codec.run_codec_section() (every bus profile), core: hdfra_rt.bench_core.run_core_bench(),
-loop: hdfra_rt.rt.bench_loop.run_loop_bench(). A missing or failing section is
+codec: hdfra_rt.bench.codec.run_codec_section() (every bus profile), core: hdfra_rt.bench.core.run_core_bench(),
+loop: hdfra_rt.bench.loop.run_loop_bench(). A missing or failing section is
 reported as {"error": "..."} without failing the others. JSON: {"codec": {...},
 "core": {...}, "loop": {...}}.
 """
@@ -21,9 +21,9 @@ from ..cli_types import number
 from ..errors import UserError
 
 SECTIONS = {
-    "codec": ("hdfra_rt.bench_codec", "run_codec_section"),
-    "core": ("hdfra_rt.bench_core", "run_core_bench"),
-    "loop": ("hdfra_rt.rt.bench_loop", "run_loop_bench"),
+    "codec": ("hdfra_rt.bench.codec", "run_codec_section"),
+    "core": ("hdfra_rt.bench.core", "run_core_bench"),
+    "loop": ("hdfra_rt.bench.loop", "run_loop_bench"),
 }
 
 

@@ -175,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
             factory = lambda s: _make_controller(make_worker, bus, args, s, safety)  # noqa: E731
         else:
             def factory(s: Schedule) -> Any:
-                from ..rt.bench_worker import SyntheticWorker
+                from ..bench.workers import SyntheticWorker
 
                 raw = getattr(bus, "bus", bus)  # hdfra_rt.can.bus.CanBus wraps the python-can bus
                 return SyntheticWorker(raw, busy_us=0.0, plant_bus=None, respond=0, send_setpoints=False)

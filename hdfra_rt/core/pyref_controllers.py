@@ -3,7 +3,7 @@ same numbers, plain Python floats and ``math``.
 
 Two uses: the golden reference of the controller tests (compiled and Python agree to
 round-off on a closed loop on the real plant, tests/core/test_controllers_twin.py) and
-the plain-Python side of the core benchmark (hdfra_rt/bench_core.py).
+the plain-Python side of the core benchmark (hdfra_rt/bench/core.py).
 
 What is shared and what is not:
   * the blocks (TD's fhan, AFTSM, SMO, ISMC, PID, NLSEF, LESO3, eso3_gains) come from

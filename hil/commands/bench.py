@@ -1,7 +1,7 @@
 """`hdfra-hil bench [--json PATH] [--section plant|hil ...] [--quick]`.
 
 Aggregates the benchmark sections of hil/, each provided by a function imported
-lazily: plant: hil.bench_plant.run_plant_bench(), hil: hil.bench_hil.run_hil_bench().
+lazily: plant: hil.bench.plant.run_plant_bench(), hil: hil.bench.rig.run_hil_bench().
 A missing or failing section is reported as {"error": "..."} without failing the
 others. JSON: {"plant": {...realtime_factor, solve_ivp_ratio...}, "hil": {...}}.
 """
@@ -19,8 +19,8 @@ from hdfra_rt.cli_outputs import check_outputs
 from hdfra_rt.cli_types import number
 
 SECTIONS = {
-    "plant": ("hil.bench_plant", "run_plant_bench", "format_plant"),
-    "hil": ("hil.bench_hil", "run_hil_bench", "format_hil"),
+    "plant": ("hil.bench.plant", "run_plant_bench", "format_plant"),
+    "hil": ("hil.bench.rig", "run_hil_bench", "format_hil"),
 }
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from hdfra_rt.bench_codec import run_codec_bench, run_codec_section
+from hdfra_rt.bench.codec import run_codec_bench, run_codec_section
 
 
 @pytest.mark.parametrize("profile", ["cia", "hdfra-e2e"])

@@ -200,7 +200,7 @@ def test_full_peer_queue_is_counted_and_the_loop_goes_on():
     """A peer that stops reading fills its queue: sends fail with EAGAIN, counted as
     tx_buffer_full; the loop runs every cycle anyway (simulated clock: no timing)."""
     from hdfra_rt.rt import loop
-    from hdfra_rt.rt.bench_worker import FrameReplayWorker
+    from hdfra_rt.bench.workers import FrameReplayWorker
     from hdfra_rt.rt.runtime import Runtime
     from hdfra_rt.rt.schedule import Schedule
 
@@ -212,7 +212,7 @@ def test_full_peer_queue_is_counted_and_the_loop_goes_on():
         c = io.counters()
         assert res.stop_reason == "done" and res.records == 600
         assert c["tx_buffer_full"] > 0 and c["tx_last_errno"] == "EAGAIN"
-        from hdfra_rt.rt.bench_loop import replay_tx_frames
+        from hdfra_rt.bench.loop import replay_tx_frames
 
         lo, hi = replay_tx_frames(600)        # SYNC + the profile's Command frames, then the safe stop
         assert lo <= c["tx_frames"] + c["tx_buffer_full"] <= hi

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from hdfra_rt.bench_core import _split, run_core_bench
+from hdfra_rt.bench.core import _split, run_core_bench
 
 
 @pytest.fixture(scope="module")

@@ -132,7 +132,7 @@ def test_disturbance_table_equals_the_per_step_disturbance():
 
 
 def test_bench_reports_the_direct_wall_time_and_the_parity_it_measured():
-    from hil.bench_hil import run_direct_bench, run_direct_parity
+    from hil.bench.rig import run_direct_bench, run_direct_parity
 
     d = run_direct_bench(quick=True)
     assert d["engine"] == "compiled" and d["wall_10s_s"] > 0 and d["meets_target"] == (d["wall_10s_s"] <= 0.3)

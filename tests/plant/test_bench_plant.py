@@ -9,7 +9,7 @@ import json
 
 import pytest
 
-from hil.bench_plant import run_plant_bench
+from hil.bench.plant import run_plant_bench
 from hil.cli import main
 
 
@@ -28,7 +28,11 @@ def test_cli_sections_and_json(tmp_path, capsys):
     d = json.loads(path.read_text())
     assert {"plant", "hil"} <= set(d)
     assert d["plant"]["realtime_factor"] > 0 and d["plant"]["solve_ivp_ratio"] > 0
-    assert isinstance(d["hil"], dict)         # {"error": ...} until hil.bench_hil exists
+    # the quick HIL section runs past the metrics' settling time (it once stopped at it and
+    # reported only an error)
+    assert "error" not in d["hil"], d["hil"]
+    assert d["hil"]["lockstep_10s_wall_s"] > 0 and d["hil"]["direct_10s_wall_s"] > 0
+    assert d["hil"]["direct_parity"]["within_tolerance"]
     out = capsys.readouterr().out
     assert "[plant]" in out and "realtime factor" in out and "solve_ivp ratio" in out
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.bench_plant import current_profile
+from hil.bench.plant import current_profile
 from hil.plant.integrator import CompiledPlant
 from hil.plant.model import reference_trajectory
 

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("hdfra_rt.can.frameio", reason="compiled frame I/O not built")
 from hdfra_rt.cli import main  # noqa: E402
-from hdfra_rt.rt.bench_loop import replay_tx_frames, run_loop_bench, summarize_runs  # noqa: E402
+from hdfra_rt.bench.loop import replay_tx_frames, run_loop_bench, summarize_runs  # noqa: E402
 
 CYCLES = 200
 

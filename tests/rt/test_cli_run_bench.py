@@ -9,7 +9,7 @@ import pytest
 
 from hdfra_rt.cli import main
 from hdfra_rt.commands import bench as bench_cmd
-from hdfra_rt.rt.bench_loop import parse_cyclictest_histogram, run_loop_bench
+from hdfra_rt.bench.loop import parse_cyclictest_histogram, run_loop_bench
 from hdfra_rt.rt.timing_log import read_timing_log
 
 can = pytest.importorskip("can")

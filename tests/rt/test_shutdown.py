@@ -205,7 +205,7 @@ def test_require_rt_fails_before_the_worker_is_built(tmp_path, monkeypatch):
 
 def test_compiled_worker_sigterm_sends_nmt_stop_on_virtual_bus(tmp_path):
     can = pytest.importorskip("can")
-    from hdfra_rt.rt.bench_worker import SyntheticWorker
+    from hdfra_rt.bench.workers import SyntheticWorker
 
     bus = can.Bus(interface="virtual", channel="hdfra-test-shutdown", receive_own_messages=False)
     peer = can.Bus(interface="virtual", channel="hdfra-test-shutdown", receive_own_messages=False)

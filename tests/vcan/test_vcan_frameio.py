@@ -84,7 +84,7 @@ def full_device_queue():
 
 def test_enobufs_is_counted_and_the_loop_goes_on(full_device_queue):
     from hdfra_rt.rt import loop
-    from hdfra_rt.rt.bench_worker import FrameReplayWorker
+    from hdfra_rt.bench.workers import FrameReplayWorker
     from hdfra_rt.rt.runtime import Runtime
     from hdfra_rt.rt.schedule import Schedule
 
@@ -98,7 +98,7 @@ def test_enobufs_is_counted_and_the_loop_goes_on(full_device_queue):
                                                                       "tx_last_errno")})
         assert res.stop_reason == "done" and res.records == 300
         assert c["tx_buffer_full"] > 0 and c["tx_last_errno"] == "ENOBUFS"
-        from hdfra_rt.rt.bench_loop import replay_tx_frames
+        from hdfra_rt.bench.loop import replay_tx_frames
 
         lo, hi = replay_tx_frames(300)      # SYNC + the profile's Command frames, then the safe stop
         assert lo <= c["tx_frames"] + c["tx_buffer_full"] <= hi

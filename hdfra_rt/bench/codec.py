@@ -52,9 +52,9 @@ def run_codec_bench(profile: str | None = None, batches: int = 4000, cantools_ba
                     seed: int = 1) -> dict:
     import numpy as np
 
-    from .can import _bench
-    from .can.codec import Codec, ControllerCodec, MeasurementBuffer
-    from .config.controller import load_controller_config
+    from . import _codec_timing
+    from ..can.codec import Codec, ControllerCodec, MeasurementBuffer
+    from ..config.controller import load_controller_config
 
     import can
 
@@ -89,7 +89,7 @@ def run_codec_bench(profile: str | None = None, batches: int = 4000, cantools_ba
     ids, data, dlc = pack(frames)
     out = np.zeros(batches, dtype=np.float64)
     dec_codec = Codec(prof)
-    bad = _bench.time_decode(dec_codec, ids, data, dlc, out)
+    bad = _codec_timing.time_decode(dec_codec, ids, data, dlc, out)
     if bad:
         raise RuntimeError(f"bench frames rejected by the decoder: {bad}")
     decode = _stats(out)
@@ -98,7 +98,7 @@ def run_codec_bench(profile: str | None = None, batches: int = 4000, cantools_ba
     vals = np.zeros((len(cyclic), 12), dtype=np.float64)
     for i, n in enumerate(cyclic):
         vals[i, : len(values[n])] = values[n]
-    bad = _bench.time_encode(Codec(prof), idx, vals, out)
+    bad = _codec_timing.time_encode(Codec(prof), idx, vals, out)
     if bad:
         raise RuntimeError(f"bench values rejected by the encoder: {bad}")
     encode = _stats(out)
@@ -106,7 +106,7 @@ def run_codec_bench(profile: str | None = None, batches: int = 4000, cantools_ba
     # ---- controller fast path: decode_into over the frames the controller consumes
     rx = [f for f in frames if ctrl.consumes(f[1])]
     rids, rdata, rdlc = pack(rx)
-    bad = _bench.time_decode_into(controller(), rids, rdata, rdlc, out)
+    bad = _codec_timing.time_decode_into(controller(), rids, rdata, rdlc, out)
     decode_into = _stats(out)
 
     # ---- cantools on the same frames
@@ -178,11 +178,11 @@ def run_codec_bench(profile: str | None = None, batches: int = 4000, cantools_ba
     # the setpoint frames the controller sends in its busiest substep (all of them)
     tx = np.array([i for i in range(ctrl.n_tx) if ctrl.tx_frame(i)[3]], dtype=np.intc)
     tx_names = [ctrl.tx_frame(i)[0] for i in tx]
-    bad = _bench.time_substep(controller(), *substep_inputs(busiest), tx, currents, sub)
+    bad = _codec_timing.time_substep(controller(), *substep_inputs(busiest), tx, currents, sub)
     if bad:
         raise RuntimeError(f"substep bench rejected {bad} frames")
     substep = _stats(sub)
-    bad = _bench.time_substep(controller(), *substep_inputs(sync_inputs), tx, currents, sub)
+    bad = _codec_timing.time_substep(controller(), *substep_inputs(sync_inputs), tx, currents, sub)
     substep_all = _stats(sub)
 
     enc_ratio = ct_encode["median"] / encode["median"]
@@ -218,7 +218,7 @@ def run_codec_section(quick: bool = False) -> dict:
     """The ``codec`` section of ``hdfra-rt bench``: every bus profile. The top-level keys
     stay those of the hdfra-e2e profile (the figures this section has always printed);
     ``by_profile.<name>`` holds each profile's, side by side."""
-    from .can.profile import list_profiles
+    from ..can.profile import list_profiles
 
     kw = {"batches": 800, "cantools_batches": 100} if quick else {}
     by = {name: run_codec_bench(name, **kw) for name in list_profiles()}

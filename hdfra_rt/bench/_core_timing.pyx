@@ -1,5 +1,5 @@
 # cython: language_level=3
-"""Timing kernel for ``hdfra_rt.bench_core``: a compiled controller's cdef substep()
+"""Timing kernel for ``hdfra_rt.bench.core``: a compiled controller's cdef substep()
 called the way the loop calls it (cimported, nogil, no Python object in the loop) on a
 recorded measurement sequence, time-stamped with CLOCK_MONOTONIC before every call."""
 from libc.stdint cimport int64_t

@@ -1,5 +1,5 @@
 # cython: language_level=3
-"""Timing kernels for ``hdfra_rt.bench_codec``: the compiled codec called the way the
+"""Timing kernels for ``hdfra_rt.bench.codec``: the compiled codec called the way the
 loop calls it (cimported cdef methods, nogil), timed with CLOCK_MONOTONIC per batch."""
 from libc.stdint cimport uint8_t, uint32_t, int64_t
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC

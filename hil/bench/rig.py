@@ -24,9 +24,9 @@ TABLE5_CASES = tuple((c, s) for s in ("paper-nominal", "paper-disturbed") for c 
 
 
 def run_hil_bench(quick: bool = False, duration_s: float | None = None) -> dict:
-    from .harness import run_case
+    from ..harness import run_case
 
-    duration = duration_s or (1.0 if quick else 10.0)
+    duration = duration_s or (1.5 if quick else 10.0)   # past the 1 s settling time the metrics start at
     t0 = time.perf_counter()
     result = run_case("cc", "paper-nominal", transport="virtual", mode="lockstep", duration_s=duration)
     total = time.perf_counter() - t0
@@ -56,9 +56,9 @@ def run_direct_bench(quick: bool = False, repeats: int = 3) -> dict:
     """The compiled direct loop on a CC nominal case (10 s, or 2 s scaled when quick)."""
     import numpy as np
 
-    from .closed_loop import compiled_config, run_direct
-    from .plant.model import Plant
-    from .scenarios import get_scenario
+    from ..closed_loop import compiled_config, run_direct
+    from ..plant.model import Plant
+    from ..scenarios import get_scenario
 
     duration = 2.0 if quick else 10.0
     repeats = 1 if quick else repeats
@@ -106,8 +106,8 @@ def run_direct_parity(duration_s: float = 10.0, cases=TABLE5_CASES) -> dict:
     metric of any joint, per case and overall, and whether the runs are bit-identical."""
     import numpy as np
 
-    from .closed_loop import compiled_config, run_direct
-    from .scenarios import get_scenario
+    from ..closed_loop import compiled_config, run_direct
+    from ..scenarios import get_scenario
 
     cfg = compiled_config()
     rows = []

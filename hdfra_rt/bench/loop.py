@@ -3,7 +3,7 @@ percentiles, and cyclictest (rt-tests) in the same command with the same interva
 priority when it is installed; ``repeat`` runs and their median.
 
 The worker runs the full controller step through the frame I/O interface
-(hdfra_rt/can/frameio.pyx): ``FrameReplayWorker`` (bench_worker.pyx): SYNC out, drain,
+(hdfra_rt/can/frameio.pyx): ``FrameReplayWorker`` (workers.pyx): SYNC out, drain,
 the compiled CC on a recorded measurement sequence, the setpoint frame through the
 compiled codec, and a stand-in plant endpoint on the same bus answering each SYNC with 3
 frames. The bus (``bus``):
@@ -20,7 +20,7 @@ python-can compute p99.9 / raw compute p99.9 (medians over the repeats), with th
 and cycle-busy ratios beside it; and, for the figure of the path as it is today,
 ``python_worker``: ControllerReplayWorker (python-can messages and Python glue under the
 GIL, ``worker="python-replay"`` on its own) on the same bus, with its ratios.
-``worker="node"``: the deployed ControllerNode itself on its FrameIO (hdfra_rt/rt/bench_node.py:
+``worker="node"``: the deployed ControllerNode itself on its FrameIO (hdfra_rt/bench/node.py:
 the packaged CC, the profile's whole SYNC schedule answered by stand-in devices, in Python
 inside the worker's call: the node's Python path, an upper bound on `hdfra-rt run`'s
 compiled one); ``loop.node`` says what it saw.
@@ -37,10 +37,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .report import analyze
-from .rtsettings import RtSettings
-from .runtime import Runtime
-from .schedule import Schedule
+from ..rt.report import analyze
+from ..rt.rtsettings import RtSettings
+from ..rt.runtime import Runtime
+from ..rt.schedule import Schedule
 
 BENCH_CHANNEL = "hdfra-bench-loop"
 #: frame-replay: the compiled replay worker; python-replay: the Python one; node: the deployed ControllerNode
@@ -129,7 +129,7 @@ def run_cyclictest(cycles: int, interval_us: int, priority: int | None, cpu: int
 
 def default_worker_factory(busy_us: float) -> Callable[[Schedule, Any, Any], Any]:
     def make(schedule: Schedule, bus: Any, plant_bus: Any) -> Any:
-        from .bench_worker import SyntheticWorker
+        from .workers import SyntheticWorker
 
         return SyntheticWorker(bus, busy_us=busy_us, plant_bus=plant_bus, respond=3)
 
@@ -139,12 +139,12 @@ def default_worker_factory(busy_us: float) -> Callable[[Schedule, Any, Any], Any
 class ControllerReplayWorker:
     """The loop bench's worker with the full controller step: per substep SYNC out, the
     bus drained, the composite controller (compiled, the deployed CC) stepped on the next
-    measurement of a recorded sequence (hdfra_rt.bench_core.synthetic_recording: the bus
+    measurement of a recorded sequence (hdfra_rt.bench.core.synthetic_recording: the bus
     schedule's fresh masks), and its ValveSetpoints frame encoded by the compiled codec
     and sent; a plant-side echo of 3 frames per substep keeps the drain honest."""
 
     def __init__(self, bus, plant_bus, cycles: int):
-        from ..bench_core import synthetic_recording
+        from .core import synthetic_recording
         from ..can.codec import CommandBuffer, ControllerCodec
         from ..config.controller import load_controller_config
         from ..core.controllers import make_controller
@@ -177,7 +177,7 @@ class ControllerReplayWorker:
     def io_and_step(self, substep_index, major_index, t_sched_s):
         import time
 
-        from .loop import StepResult
+        from ..rt.loop import StepResult
 
         k = int(round(t_sched_s * 1000.0)) % self.n
         _status, sync = self.codec.encode_sync_py(k % 240 + 1)
@@ -211,11 +211,11 @@ def controller_worker_factory(cycles: int) -> Callable[[Schedule, Any, Any], Any
 
 def _bench_frames():
     """(codec, echo frames, due Command frames) of the configured bus profile: the
-    ControllerCodec, and bench_worker.bench_frames' (id, dlc) echo list and per-substep
+    ControllerCodec, and workers.bench_frames' (id, dlc) echo list and per-substep
     Command-frame indices."""
     from ..can.codec import ControllerCodec
     from ..config.controller import load_controller_config
-    from .bench_worker import bench_frames
+    from .workers import bench_frames
 
     cfg = load_controller_config()
     prof = cfg.bus.profile()
@@ -462,7 +462,7 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
                 try:
                     if w == "node":
                         from ..can.frameio import open_frame_io
-                        from .bench_node import DeployedNodeWorker
+                        from .node import DeployedNodeWorker
 
                         plant_io = open_frame_io(bb.plant, rx_ids=bb.plant_ids)
                         nw = DeployedNodeWorker(bb.ctrl, plant_io, cycles, path=p, spec=bus)
@@ -470,7 +470,7 @@ def run_loop_bench(cycles: int = 10_000, priority: int | None = 80, spin_us: flo
                         make = lambda s: nw  # noqa: E731
                         name = "controller (the deployed ControllerNode, frame I/O)"
                     elif w == "frame-replay":
-                        from .bench_worker import FrameReplayWorker
+                        from .workers import FrameReplayWorker
 
                         ctrl_io, plant_io = bb.frame_ios()
                         make = lambda s: FrameReplayWorker(ctrl_io, plant_io, cycles)  # noqa: E731

@@ -286,7 +286,7 @@ cdef class FrameReplayWorker(CycleWorker):
     cdef readonly bint stopped
 
     def __init__(self, FrameIO io not None, FrameIO plant_io=None, long cycles=10000, config=None):
-        from hdfra_rt.bench_core import synthetic_recording
+        from hdfra_rt.bench.core import synthetic_recording
         from hdfra_rt.config.controller import load_controller_config
         from hdfra_rt.core.controllers import make_controller
         import numpy as np

@@ -11,7 +11,7 @@ pure Python.
   the compiled one;
 * ``python``: the twin's own figures (fewer calls).
 
-The compiled controller is timed through ``_bench_core.time_substeps``: its cimported
+The compiled controller is timed through ``_core_timing.time_substeps``: its cimported
 cdef ``substep`` in a nogil loop, a CLOCK_MONOTONIC stamp before every call. The Python
 twin is timed with ``time.perf_counter_ns`` around ``substep`` on prebuilt measurement
 objects (the same work, no array conversion), the garbage collector off while timing.
@@ -106,7 +106,7 @@ def _split(per_call_ns, k0, substeps, srs_substep):
 
 
 def _time_compiled(ctrl, rec, passes):
-    from hdfra_rt.core._bench_core import time_substeps
+    from hdfra_rt.bench._core_timing import time_substeps
 
     n = rec["fresh"].size
     majors, fasts = [], []
