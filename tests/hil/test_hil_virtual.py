@@ -128,11 +128,19 @@ def test_realtime_run_over_virtual_reports_timing():
     res = run_case("pid", "paper-nominal", transport="virtual", mode="realtime", duration_s=1.5)
     t = res.summary["timing"]
     assert t["clock"] == "monotonic" and t["records"] == 1500
-    # once the controller is active and the supervisor armed (50 ms after), every substep
-    # runs in C without the GIL; only the first ones take the Python path
+    # once the controller is active and the supervisor armed (50 ms after, on a quiet
+    # machine), every substep runs in C without the GIL; the ones before take the Python
+    # path. The arm instant is the run's own: over virtual the plant shares the controller's
+    # interpreter, and on a loaded machine its late answers keep the supervisor from arming
+    # (late_frame persists), for the whole run once in a full CI suite. Unarmed, no substep
+    # may leave the GIL.
     w = t["worker"]
     assert w["nogil_substeps"] + w["python_substeps"] == 1500
-    assert 0 < w["python_substeps"] <= 100 and w["nogil_substeps"] >= 1400
+    arms = [e["t_s"] for e in res.summary["safety"]["events"] if e["kind"] == "arm"]
+    if arms:
+        assert 0 < w["python_substeps"] <= round(arms[0] / 1e-3) + 1, (w, arms[0])
+    else:
+        assert w["nogil_substeps"] == 0, (w, res.summary["safety"]["events"][:5])
     assert {"p50", "p99", "p999", "max"} <= set(t["wake_latency_us"])
     assert "overruns" in t
 
