@@ -39,7 +39,9 @@ for path in sources:
         Extension(
             name,
             [path],
-            include_dirs=[numpy.get_include(), os.path.dirname(path)],
+            # the tree's root too: the plant includes the controller's generated model as
+            # "hdfra_rt/core/arm_dynamics.h" (one header, its owner's)
+            include_dirs=[numpy.get_include(), os.path.dirname(path), "."],
             define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")],
             # -O3 without -ffast-math: the safety chain relies on NaN/Inf checks.
             extra_compile_args=["-O3", "-fno-math-errno"],
@@ -71,13 +73,19 @@ class BuildExt(build_ext):
 
 def _tree_sources(name):
     """The files of this tree an extension is built from: its .pyx, what it cimports
-    (Cython's dependency tree) and the C headers in those folders."""
-    from Cython.Build.Dependencies import create_dependency_tree
+    (Cython's dependency tree), the C headers in those folders and those it includes by
+    their path from the root."""
+    from Cython.Build.Dependencies import create_dependency_tree, parse_dependencies
 
     root = os.path.dirname(os.path.abspath(__file__))
     pyx = name.replace(".", os.sep) + ".pyx"
     deps = {d for d in create_dependency_tree().all_dependencies(pyx) if os.path.abspath(d).startswith(root)}
     headers = {h for d in deps for h in glob.glob(os.path.join(os.path.dirname(d) or ".", "*.h"))}
+    # and the headers it names from elsewhere in the tree (cdef extern from "pkg/...h")
+    for d in deps | {pyx}:
+        for extern in parse_dependencies(d)[2]:
+            if os.path.exists(os.path.join(root, extern)):
+                headers.add(os.path.join(root, extern))
     return deps | headers | {pyx}
 
 

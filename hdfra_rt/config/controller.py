@@ -311,7 +311,7 @@ def load_controller_config(path: str | Path | None = None,
 
 # ------------------------------------------------------------------ nominal model vectors
 def arm_parameter_vector(v: Mapping[str, Any], prefix: str) -> np.ndarray:
-    """The parameter vector of the generated dynamics (hil/plant/derive.py order) from a
+    """The parameter vector of the generated dynamics (hdfra_rt/core/derive.py order) from a
     flat mapping with the arm keys under `prefix` (``"nominal."`` for the controller's
     own model, ``"arm."`` for the plant's): the one place this physics is written."""
     from ..core.beam import ModalShapes
@@ -338,7 +338,7 @@ def arm_parameter_vector(v: Mapping[str, Any], prefix: str) -> np.ndarray:
 
 
 def nominal_arm_vector(cfg: ControllerConfig) -> np.ndarray:
-    """The controller's parameter vector for nominal_arm.h / nominal_rigid.h."""
+    """The controller's parameter vector for arm_dynamics.h / nominal_rigid.h."""
     return arm_parameter_vector(cfg.values, "nominal.")
 
 

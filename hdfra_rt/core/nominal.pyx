@@ -7,8 +7,8 @@ cdef extern from "nominal_rigid.h" nogil:
     void nominal_G1(const double *q, const double *prm, double *G)
     void nominal_Phi1(const double *q, const double *qd, const double *prm, double *phi)
 
-cdef extern from "nominal_arm.h" nogil:
-    void nominal_arm_mass_matrix(const double *q, const double *prm, double *D)
+cdef extern from "arm_dynamics.h" nogil:
+    void arm_mass_matrix(const double *q, const double *prm, double *D)
 
 
 cdef void nominal_rigid(const NominalModel* m, const double* gamma, const double* gamma_dot,
@@ -18,7 +18,7 @@ cdef void nominal_rigid(const NominalModel* m, const double* gamma, const double
 
 
 cdef void nominal_full_mass(const NominalModel* m, const double* q, double* D) noexcept nogil:
-    nominal_arm_mass_matrix(q, m.arm, D)
+    arm_mass_matrix(q, m.arm, D)
 
 
 cdef inline double _sqrt_pos(double dp) noexcept nogil:

@@ -10,7 +10,7 @@ What is shared and what is not:
     ``pyref``, the blocks' own pure-Python twin;
   * the nominal rigid model (G1, Phi1) and the full 5x5 mass matrix are *generated* at
     import time from the very C headers the compiled model includes (``nominal_rigid.h``,
-    ``nominal_arm.h``, written by hil/plant/derive.py): ``load_c_header`` turns their
+    ``arm_dynamics.h``, written by hdfra_rt/core/derive.py): ``load_c_header`` turns their
     ``const double xN = ...;`` / ``OUT[i] = ...;`` lines into Python functions, so the
     twin cannot drift from the compiled model;
   * the configuration -> nominal-parameter dict is ``nominal.build_nominal`` (the same
@@ -215,10 +215,10 @@ def load_c_header(path):
 
 
 _RIGID = load_c_header(_HERE / "nominal_rigid.h")
-_ARM = load_c_header(_HERE / "nominal_arm.h")
+_ARM = load_c_header(_HERE / "arm_dynamics.h")
 nominal_G1 = _RIGID["nominal_G1"]                       # (q, prm) -> G1 (9, row-major)
 nominal_Phi1 = _RIGID["nominal_Phi1"]                   # (q, qd, prm) -> Phi1 (3)
-nominal_arm_mass_matrix = _ARM["nominal_arm_mass_matrix"]   # (q, prm) -> D (25, row-major)
+nominal_arm_mass_matrix = _ARM["arm_mass_matrix"]          # (q, prm) -> D (25, row-major)
 
 
 # ====================================================================== nominal model

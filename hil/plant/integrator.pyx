@@ -3,7 +3,8 @@
 
 The caller advances the plant by one controller substep at a time with the valve
 currents held (zero-order hold); inside, `n` RK4 steps of `h` seconds are taken. The
-mechanical part comes from the sympy-generated arm_dynamics.h; the hydraulic part is
+mechanical part comes from the sympy-generated hdfra_rt/core/arm_dynamics.h (the
+controller's own model header, compiled here with the plant's parameters); the hydraulic part is
 written here (two-chamber continuity, underlapped four-way valve with square-root
 orifices, first-order spool). Equations and every parameter choice: docs/model.md.
 """
@@ -13,7 +14,7 @@ from hil.plant.spd_solve cimport cholesky_solve5
 import numpy as np
 cimport numpy as cnp
 
-cdef extern from "arm_dynamics.h" nogil:
+cdef extern from "hdfra_rt/core/arm_dynamics.h" nogil:   # the controller package's model, generated once
     void arm_mass_matrix(const double *q, const double *prm, double *D)
     void arm_bias(const double *q, const double *qd, const double *prm, double *h)
     void arm_dynamics(const double *q, const double *qd, const double *prm, double *D, double *h)

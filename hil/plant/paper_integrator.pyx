@@ -1,6 +1,6 @@
 # cython: language_level=3
 """The paper's own plant, compiled: the rigid-flexible arm of eq. 7 (the generated
-arm_dynamics.h, shared with the physical plant) driven by eq. 15 per joint,
+hdfra_rt/core/arm_dynamics.h, shared with the physical plant) driven by eq. 15 per joint,
 
     u_j' = -A_j u_j - B_j gamma_j' + C_j I_j + d1_j,
 
@@ -15,7 +15,7 @@ import numpy as np
 
 from hil.plant.spd_solve cimport cholesky_solve5
 
-cdef extern from "arm_dynamics.h" nogil:
+cdef extern from "hdfra_rt/core/arm_dynamics.h" nogil:   # the controller package's model, generated once
     void arm_mass_matrix(const double *q, const double *prm, double *D)
     void arm_bias(const double *q, const double *qd, const double *prm, double *h)
     void arm_dynamics(const double *q, const double *qd, const double *prm, double *D, double *h)

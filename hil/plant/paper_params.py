@@ -1,7 +1,7 @@
 """Parameters of the paper's own plant (`--plant paper`): schema, loading, and the
 coefficients of eq. 15 derived from Table 3 through eq. 14.
 
-The mechanics are the rigid-flexible Lagrange dynamics of hil/plant/derive.py (eq. 7),
+The mechanics are the rigid-flexible Lagrange dynamics of hdfra_rt/core/derive.py (eq. 7),
 with the same `arm.*` keys as the physical plant; the hydraulics are the paper's linear
 torque model, per joint, exactly as eq. 15 prints it:
 

@@ -130,7 +130,7 @@ class PlantParams:
         return ModalShapes.pinned_free(self["arm.link3_length_m"])
 
     def arm_vector(self) -> np.ndarray:
-        """The parameter vector of the generated dynamics (hil/plant/derive.py order),
+        """The parameter vector of the generated dynamics (hdfra_rt/core/derive.py order),
         computed by the same function as the controller's nominal one."""
         from hdfra_rt.config.controller import arm_parameter_vector
 

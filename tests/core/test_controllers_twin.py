@@ -126,7 +126,7 @@ def test_header_translator_refuses_unassigned_outputs(tmp_path):
 def test_the_real_headers_are_translated():
     # every function of both headers, the ones the controllers use among them
     assert {"nominal_G1", "nominal_Phi1"} <= set(P._RIGID)
-    assert "nominal_arm_mass_matrix" in P._ARM
+    assert "arm_mass_matrix" in P._ARM
     assert len(P.nominal_G1([0.1, 0.2, 0.3], [1.0] * 24)) == 9
     assert len(P.nominal_arm_mass_matrix([0.1, 0.2, 0.3, 0.0, 0.0], [1.0] * 24)) == 25
 
