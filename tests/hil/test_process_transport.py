@@ -229,6 +229,24 @@ def test_killing_the_controller_ends_the_plant(run_cls=_Run):
     run.proc.wait(10)
     assert _wait(lambda: not _alive(run.plant), 60.0), \
         "the plant process outlived the controller: " + _stacks_of(run.plant)
+    _the_killed_runs_log_leaves_the_ram(run.ctrl)
+
+
+def _the_killed_runs_log_leaves_the_ram(pid):
+    """The dead controller could not move its real-time log out of RAM; the next real-time
+    run does (here the same sweep, without its minute of quiet, the log being seconds old)."""
+    from hil.bus_harness import RAM_DIR, TIMING_DIR_PREFIX, settle_orphan_timing_logs
+
+    if not (os.path.isdir(RAM_DIR) and os.access(RAM_DIR, os.W_OK)):
+        return                                  # no RAM folder: the log was on disk all along
+    mine = [n for n in os.listdir(RAM_DIR) if n.startswith(f"{TIMING_DIR_PREFIX}{pid}-")]
+    assert len(mine) == 1, os.listdir(RAM_DIR)
+    log = os.path.join(RAM_DIR, mine[0], "run.htl")
+    assert os.path.getsize(log) > 0
+    moved = [new for p, new in settle_orphan_timing_logs(quiet_s=0.0) if p == pid]
+    assert len(moved) == 1 and not os.path.exists(os.path.join(RAM_DIR, mine[0]))
+    os.remove(moved[0])
+    os.rmdir(os.path.dirname(moved[0]))
 
 
 def test_real_time_rows_map_to_their_substeps_by_time_and_counter():
