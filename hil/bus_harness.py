@@ -136,7 +136,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
 
 def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_params, ctrl_cfg, trajectory,
              duration, capture, rt_priority, faults, progress, timing_log, plant_overrides, supervise,
-                        bus_profile, safety_cfg=None) -> RunResult:
+             bus_profile, safety_cfg=None) -> RunResult:
     h = ctrl_cfg.substep_s
     n = int(round(duration / h))
 
@@ -415,10 +415,10 @@ def settle_orphan_timing_logs(ram_dir: str = RAM_DIR, quiet_s: float = 60.0) -> 
         if pid is not None and _pid_alive(pid):
             continue
         try:
-            logs = sorted(os.listdir(folder))
+            logs = [os.path.join(folder, n) for n in sorted(os.listdir(folder))]
             # and quiet for a while: a live run's writer (one in another pid namespace
             # sharing this RAM) touches its log every flush, and must not lose it to a move
-            if any(now - os.stat(f).st_mtime < quiet_s for f in [folder] + [os.path.join(folder, n) for n in logs]):
+            if any(now - os.stat(f).st_mtime < quiet_s for f in [folder, *logs]):
                 continue
         except OSError:
             continue
@@ -426,8 +426,8 @@ def settle_orphan_timing_logs(ram_dir: str = RAM_DIR, quiet_s: float = 60.0) -> 
             with contextlib.suppress(OSError):
                 os.rmdir(folder)
         for log in logs:
-            new = settle_timing_log(os.path.join(folder, log), ram_dir)
-            if new != os.path.join(folder, log):
+            new = settle_timing_log(log, ram_dir)
+            if new != log:
                 moved.append((pid, new))
     return moved
 
@@ -441,7 +441,7 @@ def settle_timing_log(path: str, ram_dir: str = RAM_DIR) -> str:
     if os.path.dirname(folder) != os.path.abspath(ram_dir):
         return path
     try:
-        dest = tempfile.mkdtemp(prefix="hdfra-timing-")
+        dest = tempfile.mkdtemp(prefix=TIMING_DIR_PREFIX)
         if os.path.dirname(os.path.abspath(dest)) == os.path.abspath(ram_dir):   # TMPDIR is the RAM
             os.rmdir(dest)
             return path

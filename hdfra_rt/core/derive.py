@@ -122,7 +122,6 @@ def derive():
         T3 += coeff * integral[(kl, k1, k2)]
     T += sp.Rational(1, 2) * T3
     # payload at the tip (l = L3, s = E1 p1 + E2 p2)
-    vt = v3_tip = None
     rho_t = rho3.subs(l, P["L3"])
     z_t = z3.subs(l, P["L3"])
     rdt = sp.diff(rho_t, t)
@@ -132,7 +131,6 @@ def derive():
     sd_tip = P["E1"] * pd1 + P["E2"] * pd2
     vt = vt.subs({sp.Derivative(S, t): sd_tip}).subs(sub_back).subs(S, s_tip)
     T += sp.Rational(1, 2) * P["G"] * sp.expand(vt)
-    del v3_tip
 
     # potential energy: gravity (heights) + bending; datum at the base
     z2c = L1 + (L2 / 2) * sp.cos(g2)
@@ -148,7 +146,7 @@ def derive():
     D = sp.zeros(5, 5)
     for i in range(5):
         for j in range(i, 5):
-            D[i, j] = sp.simplify(sp.diff(T, qd[i], qd[j])) if False else sp.expand(sp.diff(T, qd[i], qd[j]))
+            D[i, j] = sp.expand(sp.diff(T, qd[i], qd[j]))
             D[j, i] = D[i, j]
     # h_i = sum_j dD_ij/dt qd_j - 1/2 d(qd^T D qd)/dq_i + dV/dq_i
     h = []
