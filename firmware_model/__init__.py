@@ -14,6 +14,6 @@ to outputs) plus a thin adapter to the DBC frames (a ``canopen.CanopenNode``):
   (``StrainGauges``, ``StrainNode``, ``gauge_matrix``, ``reconstruction_matrix``)
 - ``signals``  -- DBC value tables and quantisation, seeded noise
 
-``hil.devices.DeviceSet`` puts the ten nodes on the bus schedule; docs/hil.md describes
+``hil.rig.devices.DeviceSet`` puts the ten nodes on the bus schedule; docs/hil.md describes
 the state machines, the timing and the boot sequence.
 """

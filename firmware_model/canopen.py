@@ -203,7 +203,7 @@ class CanopenNode:
 
     Outgoing frames are queued as ``(frame_id, data)`` in ``tx_emcy`` (EMCY), ``tx_sdo``
     (SDO responses) and ``tx_hb`` (heartbeats, boot-up); the owner
-    (``hil.devices.DeviceSet``) collects them with ``take_tx()``. Process data (TPDOs) are
+    (``hil.rig.devices.DeviceSet``) collects them with ``take_tx()``. Process data (TPDOs) are
     built by the subclasses on request.
     """
 

@@ -15,7 +15,7 @@ the condition number for the default gauges (0.6 m and 3.0 m) and the measured e
 
 Pure model ``StrainGauges``: ``sample(p, t)`` -> (eps1, eps2, status); status OVER_RANGE
 (clamped) beyond +-range_strain, FAULT if injected. The model takes ``G`` as data, so it
-knows no beam theory; ``hil.devices`` builds ``G`` from the plant's own mode shapes.
+knows no beam theory; ``hil.rig.devices`` builds ``G`` from the plant's own mode shapes.
 
 ``StrainNode`` adapts it to a bus profile (roles ``strain.gauge1``, ``strain.gauge2``,
 ``strain.status``): in ``cia`` as a CiA 404-style analogue input node (0x7130 sub 1/2 in

@@ -11,21 +11,21 @@ import sys
 
 from hdfra_rt.errors import UserError
 
-from .closed_loop import run_direct
+from .transports.direct import run_direct
 from .scenarios import get_scenario
 
 
 def check_faults(faults, transport: str, duration_s: float, ctrl_cfg=None):
     """Parse the --fault specs against the run's bus profile; refuse them where they
     cannot act: on the direct transport every kind but ``drop`` (loss of device TPDOs)
-    and the device-level ones (hil.closed_loop.direct_faults), and any fault with an
+    and the device-level ones (hil.transports.direct.direct_faults), and any fault with an
     onset after the end of the run."""
     if not faults:
         return []
     from hdfra_rt.config.controller import load_controller_config
 
-    from .closed_loop import direct_faults
-    from .faults import parse_faults
+    from .transports.direct import direct_faults
+    from .rig.faults import parse_faults
 
     profile = (ctrl_cfg or load_controller_config()).bus.profile()
     parsed = direct_faults(faults, profile) if transport == "direct" else parse_faults(faults, profile)
@@ -76,7 +76,7 @@ def run_case(controller: str, scenario_name: str, *, transport: str = "direct", 
                             faults=faults, engine=engine)
     else:
         try:
-            from .bus_harness import run_bus
+            from .transports.bus import run_bus
         except ImportError as exc:  # pragma: no cover - shipped together
             raise UserError(f"bus transport unavailable: {exc}") from None
         result = run_bus(controller, scenario, transport=transport, mode=mode, plant_params=plant_params,
@@ -101,6 +101,6 @@ def _run_paper_plant(controller, scenario, transport, mode, plant_params, ctrl_c
         raise UserError("--transport direct runs in lockstep only (there is no clock to follow)")
     if capture or faults:
         raise UserError("--capture and --fault need a bus transport; the paper plant has none")
-    from .ideal_loop import run_direct_ideal
+    from .transports.ideal import run_direct_ideal
 
     return run_direct_ideal(controller, scenario, plant_params, ctrl_cfg, trajectory, duration_s, progress=progress)

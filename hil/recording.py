@@ -1,5 +1,5 @@
 """Closed-loop recording for the controller tests (twin agreement, Lyapunov, lifecycle):
-run a controller around the plant the way hil.closed_loop.run_direct does and keep every
+run a controller around the plant the way hil.transports.direct.run_direct does and keep every
 substep. Moved here from hdfra_rt (which must not import hil)."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 
 def record_closed_loop(ctrl, cfg, duration_s=0.3, scenario=None, plant_params=None, shadows=(),
                        keep_diag=True, sensors=None, sample_late_s=None):
-    """Run ``ctrl`` around the plant the way hil.closed_loop.run_direct does and record
+    """Run ``ctrl`` around the plant the way hil.transports.direct.run_direct does and record
     every substep: the measurement the controller saw (pos, pa, pb, strain, fresh), its
     currents, status and diagnostics, the true SRS lumped disturbance x3_true, the true
     plant coordinates at the sample (q_true, qd_true: 3 joints + 2 modes, before the
@@ -19,7 +19,7 @@ def record_closed_loop(ctrl, cfg, duration_s=0.3, scenario=None, plant_params=No
     ``sample_late_s[k]``: the SYNC lateness the controllers are told at substep k (the
     sensors still sample on the grid: an input test of the compensation, e.g. the twin's).
     """
-    from .closed_loop import SensorModel, ValveAmplifiers
+    from .transports.direct import SensorModel, ValveAmplifiers
     from .plant.model import Plant
     from .plant.params import load_plant_params
     from .scenarios import get_scenario

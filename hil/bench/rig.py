@@ -56,7 +56,7 @@ def run_direct_bench(quick: bool = False, repeats: int = 3) -> dict:
     """The compiled direct loop on a CC nominal case (10 s, or 2 s scaled when quick)."""
     import numpy as np
 
-    from ..closed_loop import compiled_config, run_direct
+    from ..transports.direct import compiled_config, run_direct
     from ..plant.model import Plant
     from ..scenarios import get_scenario
 
@@ -106,7 +106,7 @@ def run_direct_parity(duration_s: float = 10.0, cases=TABLE5_CASES) -> dict:
     metric of any joint, per case and overall, and whether the runs are bit-identical."""
     import numpy as np
 
-    from ..closed_loop import compiled_config, run_direct
+    from ..transports.direct import compiled_config, run_direct
     from ..scenarios import get_scenario
 
     cfg = compiled_config()

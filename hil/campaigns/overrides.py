@@ -54,8 +54,8 @@ def apply_value(over: dict, key: str, value: float, index: int | None = None, pl
 
 def build_inputs(over: dict, plant_file: str = "", config_file: str = ""):
     """(PlantParams, ControllerConfig, DeviceConfigs, [fault spec]) for an override mapping."""
-    from ..closed_loop import compiled_config
-    from ..devices import DeviceConfigs
+    from ..transports.direct import compiled_config
+    from ..rig.devices import DeviceConfigs
     from ..plant.params import load_plant_params
 
     plant = load_plant_params(plant_file or None, {f"plant.{k}": v for k, v in over.get("plant", {}).items()})

@@ -73,8 +73,8 @@ def _longest_run(mask: np.ndarray) -> int:
     return int((ends - starts).max())
 
 
-def _run(row) -> "RunResult":  # noqa: F821 - hil.closed_loop.RunResult
-    from ..closed_loop import run_direct
+def _run(row) -> "RunResult":  # noqa: F821 - hil.transports.direct.RunResult
+    from ..transports.direct import run_direct
     from ..scenarios import get_scenario
 
     plant, ctrl, devices, faults = ov.build_inputs(ov.loads(row["overrides"]), row["plant_file"], row["config_file"])
@@ -84,7 +84,7 @@ def _run(row) -> "RunResult":  # noqa: F821 - hil.closed_loop.RunResult
     if row["transport"] == "direct":
         return run_direct(row["controller"], scenario, plant, ctrl, trajectory, duration,
                           device_configs=devices, faults=faults)
-    from ..bus_harness import run_bus
+    from ..transports.bus import run_bus
 
     return run_bus(row["controller"], scenario, transport=row["transport"], plant_params=plant, ctrl_cfg=ctrl,
                    trajectory=trajectory, duration_s=duration, faults=faults or None)
@@ -96,8 +96,8 @@ def warm_up() -> int:
     from hdfra_rt.config.controller import load_controller_config
     from hdfra_rt.core.controllers import make_controller
 
-    from ..closed_loop import run_direct  # noqa: F401 - the import is the point
-    from ..devices import DeviceSet
+    from ..transports.direct import run_direct  # noqa: F401 - the import is the point
+    from ..rig.devices import DeviceSet
     from ..plant.model import Plant
     from ..transports import direct_loop  # noqa: F401
 

@@ -217,7 +217,7 @@ def base_value(key: str, plant_file: str = "", config_file: str = "") -> Any:
 
         return load_controller_config(config_file or None)[rest]
     if ns == "devices":
-        from ..devices import DeviceConfigs
+        from ..rig.devices import DeviceConfigs
 
         typ, _, fld = rest.partition(".")
         return getattr(getattr(DeviceConfigs(), typ), fld)
@@ -229,7 +229,7 @@ def base_value(key: str, plant_file: str = "", config_file: str = "") -> Any:
 def target_is_int(key: str) -> bool:
     ns, _, rest = key.partition(".")
     if ns == "devices":
-        from ..devices import DeviceConfigs
+        from ..rig.devices import DeviceConfigs
 
         typ, _, fld = rest.partition(".")
         return isinstance(getattr(getattr(DeviceConfigs(), typ), fld), int) and \
@@ -267,7 +267,7 @@ def _check_key(t: _Table, field: str, key: str) -> None:
         if rest not in CONTROLLER_SCHEMA.by_key:
             raise t.bad(field, f"{key!r}: unknown controller key")
     elif ns == "devices":
-        from ..devices import DeviceConfigs
+        from ..rig.devices import DeviceConfigs
 
         typ, _, fld = rest.partition(".")
         if typ not in DEVICE_TYPES or fld not in {f.name for f in dataclasses.fields(getattr(DeviceConfigs(), typ))}:

@@ -1,6 +1,6 @@
 """`hdfra-hil fair-baselines [--json PATH] [--write FILE]`: tune ADRC and PID by the
-procedure of hil/baseline_tuning.py (CC's budget, limits and search; nominal case only) and
-print every trial. `--write hil/tuned_baselines.toml` updates the gains `table5` uses.
+procedure of hil/paper/baselines.py (CC's budget, limits and search; nominal case only) and
+print every trial. `--write hil/paper/tuned_baselines.toml` updates the gains `table5` uses.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from hdfra_rt.cli_common import write_json
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.errors import UserError
 
-from ..baseline_tuning import BUDGET, PROCEDURE, tune
+from ..paper.baselines import BUDGET, PROCEDURE, tune
 from ..harness import run_case
 from ..options import check_duration, safety_overrides, split_overrides
 from ..plant.params import load_plant_params
@@ -75,7 +75,7 @@ def _fmt_over(over: dict) -> str:
 
 
 def _write_toml(path: str, doc: dict) -> None:
-    lines = ["# Fair baselines: ADRC and PID gains from `hdfra-hil fair-baselines --write` (hil/baseline_tuning.py):",
+    lines = ["# Fair baselines: ADRC and PID gains from `hdfra-hil fair-baselines --write` (hil/paper/baselines.py):",
              f"# {doc['procedure']}. Read by `hdfra-hil table5` beside the paper-gain baselines.", "",
              "[procedure]", f'description = "{doc["procedure"]}"', f'scenario = "{doc["scenario"]}"']
     for name, res in doc["results"].items():

@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     from hdfra_rt.config.controller import load_controller_config
     from hdfra_rt.config.schema import parse_set_option
     from hil.plant.params import load_plant_params
-    from hil.plant_sim import PlantSimulator, get_scenario
+    from hil.rig.plant_sim import PlantSimulator, get_scenario
 
     if args.substeps < 1 or not args.major_period_ms > 0:
         raise UserError("--substeps must be >= 1 and --major-period-ms > 0")

@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         np.savez_compressed(os.path.join(args.out, f"{args.controller}_{args.scenario}.npz"), t=result.t,
                             gamma=result.gamma, gamma_d=result.gamma_d, current=result.current,
                             diag=result.diag, x3_true=result.x3_true, modal=result.modal, **timing)
-        from ..report import plot_results
+        from ..paper.report import plot_results
 
         summary["plots"] = plot_results({(args.scenario, args.controller): result}, args.out)
     write_json(args.json, summary)

@@ -4,13 +4,13 @@ Prints our metrics beside the paper's Table 5, checks the issue's bars (printed,
 hidden), writes plots like Figures 5-9 and the JSON {"runs": [...], "paper": {...}, ...}.
 
 On the physical plant (the default) it also runs ADRC and PID with the gains of the fair
-tuning procedure (hil/baseline_tuning.py) beside the paper-gain ones ("tuned_baselines"),
+tuning procedure (hil/paper/baselines.py) beside the paper-gain ones ("tuned_baselines"),
 and every controller over the full window with the arm at rest on the reference
 ("windows": full window from rest beside the t >= 1 s window of the six cases).
 
 With `--plant paper` (the paper's own model) it runs the paper's window and formulas
-(hil/paper_mode.py, JSON "paper_mode") and, unless `--no-diagnosis`, says which element of
-the printed scheme fails, how, and the measurement (hil/paper_diagnosis.py).
+(hil/paper/mode.py, JSON "paper_mode") and, unless `--no-diagnosis`, says which element of
+the printed scheme fails, how, and the measurement (hil/paper/diagnosis.py).
 Each case's result is saved as soon as it finishes (``case_<ctrl>_<scenario>.json`` and
 its scenario's plots in the output folder, and the --json file with the runs so far,
 ``"complete": false``): a run stopped half-way keeps every finished case.
@@ -29,7 +29,7 @@ from ..harness import run_case
 from ..options import (add_common, add_duration, check_capture, check_duration, load_configs, load_safety,
                        split_overrides)
 from ..progress import Progress
-from ..report import check_bars, format_bars, format_table, paper_json, plot_results
+from ..paper.report import check_bars, format_bars, format_table, paper_json, plot_results
 
 CASES = [(s, c) for s in ("paper-nominal", "paper-disturbed") for c in ("cc", "adrc", "pid")]
 REST_SCENARIOS = ("paper-nominal-rest", "paper-disturbed-rest")
@@ -51,13 +51,13 @@ def case_plan(plant, ctrl, args) -> list[tuple[str, str, str, object]]:
     """(scenario, controller, variant, controller config) of every case to run, the six of
     Table 5 first."""
     if getattr(plant, "kind", "physical") == "paper":
-        from ..paper_mode import PAPER_CASES
+        from ..paper.mode import PAPER_CASES
 
         return [(s, c, "paper-gains", ctrl) for s, c in PAPER_CASES]
     plan = [(s, c, "paper-gains", ctrl) for s, c in CASES]
     if args.six_cases:
         return plan
-    from ..baseline_tuning import tuned_config
+    from ..paper.baselines import tuned_config
 
     tuned = tuned_config(args.config, split_overrides(args.set_)[1])
     plan += [(s, c, "tuned", tuned) for s in ("paper-nominal", "paper-disturbed") for c in ("adrc", "pid")]
@@ -164,8 +164,8 @@ def _command_rate_note(ctrl) -> str | None:
 
 def _paper_mode(runs: list[dict], plant, args, duration) -> tuple[dict, list[str]]:
     """The paper's metrics and goal on its own plant, and the diagnosis when it fails."""
-    from ..paper_diagnosis import diagnose, format_diagnosis
-    from ..paper_mode import FORMULAS, format_paper_table, paper_bars, paper_row
+    from ..paper.diagnosis import diagnose, format_diagnosis
+    from ..paper.mode import FORMULAS, format_paper_table, paper_bars, paper_row
 
     rows = [paper_row(r) for r in runs]
     bars = paper_bars(rows, "paper_rmse_rad") + paper_bars(rows, "rmse_rad")
@@ -186,7 +186,7 @@ def _paper_mode(runs: list[dict], plant, args, duration) -> tuple[dict, list[str
 def _fair_comparison(runs: list[dict], extra: list[dict]) -> dict:
     """The tuned baselines beside the paper-gain ones (t >= 1 s, the six cases' start), and
     every controller over the full window with the arm at rest on the reference."""
-    from ..baseline_tuning import tuning_record
+    from ..paper.baselines import tuning_record
 
     def row(r, window):
         m = r["metrics"]

@@ -2,7 +2,7 @@
 """The direct transport's closed loop, compiled: devices, plant and controller per substep
 in one GIL-free C loop.
 
-It does, operation for operation, what the Python path of ``hil.closed_loop.run_direct``
+It does, operation for operation, what the Python path of ``hil.transports.direct.run_direct``
 does (``DeviceSet.sync`` / ``advance`` / ``set_setpoints``, ``CompiledPlant.step``,
 ``Controller.step_arrays``), for the state the devices are in on the direct transport:
 every node OPERATIONAL, every valve DEVICE_MODE_ACTIVE from t = 0 with its setpoint
@@ -20,7 +20,7 @@ watchdog. Per substep k at node time t = k * dt:
      disturbance is taken from the plant derivative, and the plant takes its RK4 steps;
   4. the setpoints are quantised like the ValveSetpoints frame (latched at SYNC k+1).
 
-Every number comes from a booted ``hil.devices.DeviceSet``: configs, DBC quantisation,
+Every number comes from a booted ``hil.rig.devices.DeviceSet``: configs, DBC quantisation,
 status codes, the schedule, the gauge matrix; the noise from the devices' own seeded
 generators (``firmware_model.signals.node_rng``), drawn up front in the same order. The
 Python device models stay the reference (tests/hil_devices/test_direct_loop.py compares
@@ -547,7 +547,7 @@ cdef class DirectLoop:
                     self.valve_current[j] = _quant(&self.valve[j].q_cur, self.valve[j].current)
                     self.spool_frac[j] = _quant(&self.valve[j].q_spool, y[IY_XV + j] / self.valve[j].spool_max)
                     fresh |= FRESH_VALVE_J1 << j
-        # group bits: every frame of the group arrived (hil.closed_loop.fresh_mask_of)
+        # group bits: every frame of the group arrived (hil.transports.direct.fresh_mask_of)
         for j in range(3):
             if not fresh & (FRESH_ENC_J1 << j):
                 all_enc = 0

@@ -1,6 +1,6 @@
 """Loss of device TPDOs on the direct transport, where there are no frames to drop.
 
-A ``drop`` fault (``hil.faults`` grammar: ``drop:P``, ``drop:EncoderJ2@2s+0.5s,p=0.3``)
+A ``drop`` fault (``hil.rig.faults`` grammar: ``drop:P``, ``drop:EncoderJ2@2s+0.5s,p=0.3``)
 on the bus removes device frames; without a bus the same loss means the controller's
 held value of that quantity is not refreshed and its fresh bit stays clear, while the
 device still sampled (and drew its noise). This module decides, per TPDO the schedule
@@ -8,7 +8,7 @@ sends, whether it reaches the controller: one uniform draw per active fault that
 targets the frame, in schedule order, from ``PCG64(SeedSequence([seed, 0x4C05, i]))``
 for the i-th drop fault; a frame dropped by one fault is not seen by the next (as in
 ``FaultInjector``); ``p >= 1`` drops without a draw. The draws are made up front, so the
-Python reference path (``hil.closed_loop.run_direct``) and the compiled loop
+Python reference path (``hil.transports.direct.run_direct``) and the compiled loop
 (``hil.transports.direct_loop``) consume the same numbers.
 
 Only device TPDOs are affected: the direct transport has no heartbeats, EMCYs or

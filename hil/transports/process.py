@@ -16,7 +16,7 @@ time"). This module owns the bus of ``process`` and the child's whole lifetime:
   at once). The kernel sends that signal once per reparenting (each thread of the dying
   controller in turn), so the plant's handler must bear running inside itself;
 * the plant dies: a watcher thread waits for the child; if it exits before the controller
-  expected it, ``on_exit`` runs (bus_harness stops the loop: ``Runtime.request_stop``) and
+  expected it, ``on_exit`` runs (hil.transports.bus stops the loop: ``Runtime.request_stop``) and
   the run fails with the child's exit status and the tail of its stderr;
 * stop: SIGTERM to the child's process group, SIGKILL after a grace period;
 * SIGTERM to the controller: ``sigterm_as_exit()`` turns it into ``SystemExit(143)`` in

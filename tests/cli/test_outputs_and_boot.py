@@ -121,7 +121,7 @@ def test_a_boot_timeout_names_the_silent_nodes_with_status_lines_meanwhile():
 
 
 def test_boot_timeout_zero_waits_for_nodes_that_power_up_late():
-    from hil.plant_sim import PlantSimulator
+    from hil.rig.plant_sim import PlantSimulator
     from hil.scenarios import get_scenario
 
     spec = f"virtual:late-{uuid.uuid4().hex[:6]}"

@@ -173,7 +173,7 @@ CASES = {
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_closed_loop_twin(case):
-    from hil.closed_loop import SensorModel
+    from hil.transports.direct import SensorModel
 
     name, overrides, sensor_kw = CASES[case]
     cfg = load_controller_config(overrides=overrides or None)
@@ -203,7 +203,7 @@ def test_sample_time_compensation_twin(name):
     """SYNCs told late by up to 0.8 ms (encoders every substep, so every law step sees one):
     the twin moves the samples back to the grid as the compiled controller does, and the
     compensation really acts (the currents differ from the run told nothing)."""
-    from hil.closed_loop import SensorModel
+    from hil.transports.direct import SensorModel
 
     cfg = load_controller_config()
     late = np.random.default_rng(5).uniform(0.0, 0.8e-3, 300)
@@ -257,7 +257,7 @@ class _Tandem:
 def test_paper_scheme_on_the_paper_plant_twin(name, overrides):
     """--config paper on --plant paper (eq. 15 nominal model, N m FHS, SFS of eqs. 56-57,
     eq. 40 on the measured velocity) through the ideal loop: the twin agrees."""
-    from hil.ideal_loop import run_direct_ideal
+    from hil.transports.ideal import run_direct_ideal
     from hil.plant.params import load_plant_params
     from hil.scenarios import get_scenario
 

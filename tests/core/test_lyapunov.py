@@ -39,7 +39,7 @@ and gamma, gamma' from the plant at the same sample. The controller's own diagno
 'diag s' uses the observer's velocity z2 in place of gamma' (the measured position in
 place of gamma); test_diag_s_is_the_surface_on_the_estimates pins that.
 
-The loop is hil.recording.record_closed_loop: hil.closed_loop.run_direct's loop
+The loop is hil.recording.record_closed_loop: hil.transports.direct.run_direct's loop
 (same sensors, amplifiers, x3_true), which also records the true plant state.
 
 Measured (paper trajectory, nominal scenario, 6 s, direct loop on the real plant; pytest

@@ -1,5 +1,5 @@
 """`hdfra-hil ablation` (each element of the shipped CC off, or in the paper's form, one at a
-time) and the fair baselines (hil/baseline_tuning.py: ADRC and PID tuned with CC's budget,
+time) and the fair baselines (hil/paper/baselines.py: ADRC and PID tuned with CC's budget,
 limits and search; table5 runs them beside the paper-gain ones, over two windows).
 Short cases: the contract, not the figures of docs/control.md."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ import math
 
 import pytest
 
-from hil import baseline_tuning as bt
+from hil.paper import baselines as bt
 from hil.cli import main
 from hil.commands import ablation, table5
 

@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from hil.bus_harness import _run_loop
+from hil.transports.bus import _run_loop
 from hil.transports.process import sigterm_as_exit
 
 GUARD_S = 5.0          # a loop that missed the signal is stopped by the test after this

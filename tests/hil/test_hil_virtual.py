@@ -150,7 +150,7 @@ def test_a_real_time_runs_own_timing_log_is_kept_in_ram(tmp_path):
     disk writes stalled its CPUs mid-run); lockstep keeps the temporary folder."""
     import os
 
-    from hil.bus_harness import default_timing_dir
+    from hil.transports.bus import default_timing_dir
 
     ram = tmp_path / "shm"
     ram.mkdir()
@@ -167,7 +167,7 @@ def test_a_finished_runs_timing_log_leaves_the_ram_for_the_temporary_folder(tmp_
     import os
     import tempfile
 
-    from hil.bus_harness import default_timing_dir, settle_timing_log
+    from hil.transports.bus import default_timing_dir, settle_timing_log
 
     ram, disk = tmp_path / "shm", tmp_path / "disk"
     ram.mkdir()
@@ -200,7 +200,7 @@ def test_a_killed_runs_timing_log_leaves_the_ram_at_the_next_real_time_run(tmp_p
     import tempfile
     import time
 
-    from hil.bus_harness import default_timing_dir
+    from hil.transports.bus import default_timing_dir
 
     ram, disk = tmp_path / "shm", tmp_path / "disk"
     ram.mkdir()

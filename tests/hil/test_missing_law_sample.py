@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hdfra_rt.config.controller import load_controller_config
-from hil.closed_loop import run_direct
+from hil.transports.direct import run_direct
 from hil.scenarios import get_scenario
 
 CIA = load_controller_config(None, {"bus.profile": "cia"})

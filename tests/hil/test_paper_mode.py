@@ -1,6 +1,6 @@
 """`hdfra-hil table5 --plant paper --config paper`: the paper's scheme as printed on its own
 model, by the paper's formulas over its window, beside Table 5; and the diagnosis of which
-printed element fails (hil/paper_mode.py, hil/paper_diagnosis.py).
+printed element fails (hil/paper/mode.py, hil/paper/diagnosis.py).
 
 Short runs on a coarse integrator step: what is checked is the contract (rows, formulas,
 bars, the refusal of bus transports) and the first finding (the printed TD cannot move),
@@ -13,7 +13,7 @@ import json
 import pytest
 
 from hil.cli import main
-from hil.paper_mode import paper_bars, paper_row
+from hil.paper.mode import paper_bars, paper_row
 
 COARSE = ["--set", "integrator.step_s=1e-5"]
 
@@ -77,7 +77,7 @@ def test_bus_transports_refuse_the_paper_plant(capsys):
 
 
 def test_diagnosis_finds_the_printed_td_first():
-    from hil.paper_diagnosis import ELEMENTS, diagnose
+    from hil.paper.diagnosis import ELEMENTS, diagnose
     from hil.plant.params import load_plant_params
 
     diag = diagnose(load_plant_params("paper", {"integrator.step_s": 1e-5}), duration_s=1.2)

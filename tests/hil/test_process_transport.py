@@ -235,7 +235,7 @@ def test_killing_the_controller_ends_the_plant(run_cls=_Run):
 def _the_killed_runs_log_leaves_the_ram(pid):
     """The dead controller could not move its real-time log out of RAM; the next real-time
     run does (here the same sweep, without its minute of quiet, the log being seconds old)."""
-    from hil.bus_harness import RAM_DIR, TIMING_DIR_PREFIX, settle_orphan_timing_logs
+    from hil.transports.bus import RAM_DIR, TIMING_DIR_PREFIX, settle_orphan_timing_logs
 
     if not (os.path.isdir(RAM_DIR) and os.access(RAM_DIR, os.W_OK)):
         return                                  # no RAM folder: the log was on disk all along
@@ -255,7 +255,7 @@ def test_real_time_rows_map_to_their_substeps_by_time_and_counter():
     every row gets its substep back, with the receive jitter of a real bus."""
     import numpy as np
 
-    from hil.bus_harness import substeps_of_syncs
+    from hil.transports.bus import substeps_of_syncs
 
     h = 1e-3
     k = np.r_[0, 29:300, 303:1000]

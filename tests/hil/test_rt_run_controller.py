@@ -7,7 +7,7 @@ import uuid
 from hdfra_rt.cli import main as rt_main
 from hdfra_rt.config.controller import DEFAULT_CONTROLLER_FILE
 from hdfra_rt.rt.timing_log import read_timing_log
-from hil.plant_sim import PlantSimulator
+from hil.rig.plant_sim import PlantSimulator
 from hil.scenarios import get_scenario
 
 

@@ -11,9 +11,9 @@ import pytest
 
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.errors import UserError
-from hil.bus_harness import sample_jitter_us
-from hil.closed_loop import run_direct
-from hil.faults import parse_fault, sync_lateness
+from hil.transports.bus import sample_jitter_us
+from hil.transports.direct import run_direct
+from hil.rig.faults import parse_fault, sync_lateness
 from hil.metrics import grid_offsets
 from hil.harness import run_case
 from hil.scenarios import get_scenario
@@ -170,7 +170,7 @@ def test_a_real_time_sample_of_an_arm_on_its_reference_has_no_error_however_late
 
     from hdfra_rt.core.diag import DIAG_SIZE
     from hdfra_rt.reference import reference_table
-    from hil.bus_harness import _metrics_from_truth
+    from hil.transports.bus import _metrics_from_truth
 
     n = 3000
     scenario = get_scenario("paper-nominal", 0)

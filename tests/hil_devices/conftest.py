@@ -76,7 +76,7 @@ def sims(plant_params):
     made = []
 
     def make(spec, bus_profile, **kw):
-        from hil.plant_sim import PlantSimulator
+        from hil.rig.plant_sim import PlantSimulator
 
         kw.setdefault("sync_timeout_s", 5.0)
         sim = PlantSimulator(spec, plant_params, kw.pop("scenario", None), kw.pop("mode", "lockstep"),

@@ -13,7 +13,7 @@ DT = 1e-3
 
 def bus_settings(**changes):
     from hdfra_rt.config.bus import BusSettings
-    from hil.devices import default_bus_settings
+    from hil.rig.devices import default_bus_settings
 
     base = default_bus_settings()
     return BusSettings({**base.values, **{f"bus.{k}": v for k, v in changes.items()}}, "test")
@@ -21,7 +21,7 @@ def bus_settings(**changes):
 
 @pytest.fixture
 def setup(plant_params):
-    from hil.devices import DeviceSet
+    from hil.rig.devices import DeviceSet
     from hil.plant.model import Plant
 
     def make(seed=0, bus=None, start=True, **kw):
@@ -36,7 +36,7 @@ def setup(plant_params):
 
 
 def drive(ds, plant, n=120, emit=True):
-    from hil.devices import PlantTruth
+    from hil.rig.devices import PlantTruth
 
     truth = PlantTruth()
     rest = plant.rest
@@ -108,7 +108,7 @@ def test_without_the_controller_view_the_devices_send_the_same_frames_and_hold_n
 
 def test_setpoints_arrive_as_the_controllers_rpdo_would_deliver_them(setup):
     from hdfra_rt.can.codec import CommandBuffer
-    from hil.devices import PlantTruth
+    from hil.rig.devices import PlantTruth
 
     a, plant_a = setup()
     b, plant_b = setup()
@@ -134,7 +134,7 @@ def test_setpoints_arrive_as_the_controllers_rpdo_would_deliver_them(setup):
 
 def test_valve_commands_go_out_at_500_hz_as_scheduled(setup):
     ds, plant = setup()
-    from hil.devices import PlantTruth
+    from hil.rig.devices import PlantTruth
 
     truth = PlantTruth().read(plant.sim)
     latched = []
@@ -194,7 +194,7 @@ def test_the_devices_receive_ids_cover_sdo_rpdos_sync_nmt_and_heartbeat(setup):
 
 
 def test_event_driven_tpdos_between_syncs_in_realtime(setup):
-    from hil.devices import PlantTruth
+    from hil.rig.devices import PlantTruth
 
     ds, plant = setup()
     p = ds.pressures[2]
@@ -213,7 +213,7 @@ def test_event_driven_tpdos_between_syncs_in_realtime(setup):
 def test_shared_valve_command_frame_reaches_each_valve_through_dummy_mapping(plant_params):
     """cia-shared: one 8-byte RPDO (control word + three setpoints) every substep; each
     valve maps its own setpoint and CiA 301 dummy entries for the other two."""
-    from hil.devices import DeviceSet
+    from hil.rig.devices import DeviceSet
     from hil.plant.model import Plant
 
     plant = Plant(plant_params)
@@ -225,6 +225,6 @@ def test_shared_valve_command_frame_reaches_each_valve_through_dummy_mapping(pla
         assert [e[0] for e in v.rpdo.entries].count(0x0006) == 2        # two UNSIGNED16 dummies
     want = (0.01, -0.0125, 0.02)
     ds.set_setpoints(want, 0.001, k=1)
-    ds.sync(2, __import__("hil.devices", fromlist=["PlantTruth"]).PlantTruth().read(plant.sim), 0.002)
+    ds.sync(2, __import__("hil.rig.devices", fromlist=["PlantTruth"]).PlantTruth().read(plant.sim), 0.002)
     assert np.allclose(ds.setpoints, want, atol=0.025 / 16384)
     assert ds.valve_states == ("DEVICE_MODE_ACTIVE",) * 3

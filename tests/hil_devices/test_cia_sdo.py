@@ -50,7 +50,7 @@ def remote(net, sim, name):
 
 def bus_settings(**changes):
     from hdfra_rt.config.bus import BusSettings
-    from hil.devices import default_bus_settings
+    from hil.rig.devices import default_bus_settings
 
     base = default_bus_settings()
     return BusSettings({**base.values, **{f"bus.{k}": v for k, v in changes.items()}}, "test")
@@ -189,7 +189,7 @@ def commission_over_sdo(net, sim, plan):
 
 
 def test_the_plan_over_sdo_and_applied_directly_leave_identical_dictionaries(bus_spec, sim_factory, plant_params):
-    from hil.devices import DeviceSet
+    from hil.rig.devices import DeviceSet
 
     bus = bus_settings(heartbeat_producer_ms=80, valve_rpdo_timeout_ms=30)
     sim = sim_factory(bus_spec, bus_profile="cia", bus_settings=bus)

@@ -12,7 +12,7 @@ N = 240
 
 def drive(ds, plant, n=N, emit=True, hook=None):
     """Direct-mode loop; yields (k, SyncResult) every substep."""
-    from hil.devices import PlantTruth
+    from hil.rig.devices import PlantTruth
 
     truth = PlantTruth()
     rest = plant.rest
@@ -29,7 +29,7 @@ def drive(ds, plant, n=N, emit=True, hook=None):
 
 @pytest.fixture
 def setup(plant_params):
-    from hil.devices import DeviceSet
+    from hil.rig.devices import DeviceSet
     from hil.plant.model import Plant
 
     def make(seed=0):
@@ -117,7 +117,7 @@ def test_sample_and_hold_on_the_schedule(setup):
 
 
 def test_setpoint_takes_effect_at_the_next_sync(setup):
-    from hil.devices import PlantTruth
+    from hil.rig.devices import PlantTruth
 
     ds, plant = setup()
     truth = PlantTruth().read(plant.sim)
@@ -130,7 +130,7 @@ def test_setpoint_takes_effect_at_the_next_sync(setup):
 
 
 def test_setpoints_are_quantised_like_the_frame(setup):
-    from hil.devices import PlantTruth
+    from hil.rig.devices import PlantTruth
 
     ds, plant = setup()
     ds.set_setpoints([0.0123456, 0.5, -0.5], 0.0)
@@ -146,7 +146,7 @@ def test_bumpless_direct_start_at_the_hold_currents(setup):
 
 
 def test_frame_order_emcy_pdos_heartbeats(setup):
-    from hil.devices import PlantTruth
+    from hil.rig.devices import PlantTruth
 
     ds, plant = setup()
     truth = PlantTruth().read(plant.sim)

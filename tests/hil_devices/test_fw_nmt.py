@@ -199,7 +199,7 @@ def test_consumer_timeout_sends_emcy_goes_pre_operational_and_faults_the_valve(e
 # ----------------------------------------------------------------------------- allowed services
 
 def test_pdos_only_in_operational(plant_params):
-    from hil.devices import DeviceSet, PlantTruth
+    from hil.rig.devices import DeviceSet, PlantTruth
 
     ds = DeviceSet(plant_params, profile="hdfra-e2e")
     ds.boot(0.0)

@@ -283,7 +283,7 @@ def test_frames_sent_before_power_up_are_not_answered_after_it():
 
     import can
 
-    from hil.plant_sim import PlantSimulator
+    from hil.rig.plant_sim import PlantSimulator
     from hil.scenarios import get_scenario
 
     spec = f"virtual:poweroff-{uuid.uuid4().hex[:6]}"
@@ -320,7 +320,7 @@ def test_a_frame_stamped_by_another_clock_is_taken_at_its_read_time():
     import types
     import uuid
 
-    from hil.plant_sim import ARRIVAL_WINDOW_S, PlantSimulator
+    from hil.rig.plant_sim import ARRIVAL_WINDOW_S, PlantSimulator
     from hil.scenarios import get_scenario
 
     sim = PlantSimulator(f"virtual:clock-{uuid.uuid4().hex[:6]}", scenario=get_scenario("paper-nominal"),
@@ -351,7 +351,7 @@ def test_stop_may_run_again_inside_itself_as_a_signal_handler_can():
     import threading
     import uuid
 
-    from hil.plant_sim import PlantSimulator
+    from hil.rig.plant_sim import PlantSimulator
     from hil.scenarios import get_scenario
 
     sim = PlantSimulator(f"virtual:stop-{uuid.uuid4().hex[:6]}", scenario=get_scenario("paper-nominal"),

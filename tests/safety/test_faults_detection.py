@@ -1,4 +1,4 @@
-"""Each fault class through the real device models (hil.devices.DeviceSet, the
+"""Each fault class through the real device models (hil.rig.devices.DeviceSet, the
 firmware models), the injector, the controller's codec and the supervisor, in lockstep
 without a bus: detected within 3 major cycles (30 ms) of the injector's recorded onset,
 and the safe command in force in the same substep, in both bus profiles (the E2E faults:
@@ -9,13 +9,13 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("hil.devices")
+pytest.importorskip("hil.rig.devices")
 
 from hdfra_rt.can.codec import CommandBuffer, ControllerCodec, MeasurementBuffer
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.safety.supervisor import SAFETY_TRIPPED, Supervisor
-from hil.devices import DeviceSet, PlantTruth
-from hil.faults import ErrorFrame, FaultInjector
+from hil.rig.devices import DeviceSet, PlantTruth
+from hil.rig.faults import ErrorFrame, FaultInjector
 
 DT = 0.001
 BAR_S = 0.030

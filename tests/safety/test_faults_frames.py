@@ -2,7 +2,7 @@
 import pytest
 
 from hdfra_rt.can.codec import Codec, ControllerCodec
-from hil.faults import ErrorFrame, FaultInjector, FaultyBus, send_frames
+from hil.rig.faults import ErrorFrame, FaultInjector, FaultyBus, send_frames
 
 from .synth import db, profile, BUS
 

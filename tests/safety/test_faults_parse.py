@@ -3,7 +3,7 @@ the hdfra-e2e profile (E2E faults) and the cia profile (no CRC, no counter, no E
 import pytest
 
 from hdfra_rt.errors import UserError
-from hil.faults import KINDS, parse_fault, parse_faults
+from hil.rig.faults import KINDS, parse_fault, parse_faults
 
 E2E = "hdfra-e2e"
 

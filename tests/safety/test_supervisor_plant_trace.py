@@ -7,7 +7,7 @@ import pytest
 
 from .synth import Traffic
 
-closed_loop = pytest.importorskip("hil.closed_loop")
+direct = pytest.importorskip("hil.transports.direct")
 
 
 def _trace(controller: str, duration: float = 10.0):
@@ -25,9 +25,9 @@ def _trace(controller: str, duration: float = 10.0):
     n = int(round(duration / h))
     plant = Plant(params)
     rest = plant.reset(sc.gamma0)
-    sensors = closed_loop.SensorModel(substeps=cfg.substeps, seed=0)
+    sensors = direct.SensorModel(substeps=cfg.substeps, seed=0)
     sensors.attach(plant)
-    amps = closed_loop.ValveAmplifiers(h)
+    amps = direct.ValveAmplifiers(h)
     amps.actual[:] = rest.hold_current_a
     amps.pending[:] = rest.hold_current_a
     ctrl = make_controller(controller, cfg)

@@ -37,10 +37,10 @@ from hdfra_rt.heartbeat_bridge import start_heartbeat_bridge
 from hdfra_rt.node import ControllerNode
 from hdfra_rt.safety.supervisor import Supervisor
 
-from .closed_loop import RunResult, _result
-from .metrics import grid_offsets, offset_stats_us, reference_at
-from .plant.params import load_plant_params
-from .plant_sim import PlantSimulator
+from .direct import RunResult, _result
+from ..metrics import grid_offsets, offset_stats_us, reference_at
+from ..plant.params import load_plant_params
+from ..rig.plant_sim import PlantSimulator
 from hdfra_rt.reference import reference_table
 
 BOOT_TIMEOUT_S = 10.0
@@ -117,7 +117,7 @@ def run_bus(controller: str, scenario, *, transport: str = "virtual", mode: str 
                         duration, capture, rt_priority, faults, progress, timing_log, plant_overrides, supervise,
                         bus_profile, safety_cfg)
     # two processes: the plant's own, watched; SIGTERM here stops both cleanly (exit 143)
-    from .transports.process import process_bus, sigterm_as_exit
+    from .process import process_bus, sigterm_as_exit
 
     bus_dir = None
     if transport == "process":
@@ -161,7 +161,7 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
     node_box: list = []
     injector = None
     if faults:                  # (before the bus opens: a bad fault is an error, not a half-open bus)
-        from .faults import FaultInjector
+        from ..rig.faults import FaultInjector
 
         injector = FaultInjector(faults, scenario.seed, profile=profile, substep_s=h, major_substeps=ctrl_cfg.substeps,
                                  on_kill_controller=lambda: node_box and node_box[0].kill())
@@ -177,7 +177,7 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
         sim.start()
         sim.ready.wait(5.0)
     else:
-        from .transports.process import PlantProcess, plant_command
+        from .process import PlantProcess, plant_command
 
         truth_path = os.path.join(tempfile.mkdtemp(prefix="hdfra-truth-"), "truth.npz")
         plant_file = getattr(plant_params, "source", None) if plant_params.source.endswith(".toml") \

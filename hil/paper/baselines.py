@@ -20,7 +20,7 @@ scores infinity.
   position loop is bounded by the valve-servo rule K_v < 2 zeta_h omega_h of the 3.7 Hz
   cylinder resonance instead, which the grid spans.)
 
-The result ships as hil/tuned_baselines.toml (written by `hdfra-hil fair-baselines
+The result ships as hil/paper/tuned_baselines.toml (written by `hdfra-hil fair-baselines
 --write`); `hdfra-hil table5` runs the baselines with it beside the paper-gain ones.
 """
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Fault injection for the HIL rig: specifications, a frame-level injector on the plant
-simulator's device frames, and device-level hooks on ``hil.devices.DeviceSet``.
+simulator's device frames, and device-level hooks on ``hil.rig.devices.DeviceSet``.
 
 Grammar of one ``--fault SPEC`` (repeatable; docs/safety.md has the table)::
 
@@ -68,7 +68,7 @@ PROCESS_KINDS = ("kill-controller",)
 TIMING_KINDS = ("sync-jitter",)
 #: SYNC offsets measured in a real-time run (two processes over unixcan, CC, 10 s, 2-core VM,
 #: 2026-12-23: |offset| p50 2 us, p99 17 us, p99.9 255 us): sync-jitter:measured
-MEASURED_OFFSETS = Path(__file__).resolve().parent / "data" / "sync_offsets_measured.npz"
+MEASURED_OFFSETS = Path(__file__).resolve().parents[1] / "data" / "sync_offsets_measured.npz"
 KINDS = FRAME_KINDS + DEVICE_KINDS + PROCESS_KINDS + TIMING_KINDS
 ALIASES = {"encoder-timeout": "Encoder", "pressure-timeout": "Pressure",
            "valve-status-timeout": "ValveStatus", "strain-timeout": "StrainL3"}
@@ -347,7 +347,7 @@ def sync_lateness(faults: Iterable[Fault], seed: int, n: int, h: float) -> tuple
     loop has no overruns (the summary counts them)."""
     import numpy as np
 
-    from .metrics import offset_stats_us
+    from ..metrics import offset_stats_us
 
     jit = [(i, f) for i, f in enumerate(faults) if f.kind == "sync-jitter"]
     if not jit:

@@ -2,7 +2,7 @@
 nodes and the link-3 strain node, in one bus profile (``hdfra_rt.can.profile``: ``cia``,
 the default, or ``hdfra-e2e``), on the bus schedule. Used by both transports:
 
-* the CAN plant simulator (``hil.plant_sim``): frames in (``on_frame``), frames out
+* the CAN plant simulator (``hil.rig.plant_sim``): frames in (``on_frame``), frames out
   (``sync`` / ``poll``);
 * the in-process direct transport (no CAN): ``set_setpoints`` in, ``sync(...,
   emit_frames=False).measured`` out -- the same device models, the same schedule, the
@@ -159,7 +159,7 @@ class DeviceSet:
         from hdfra_rt.core.beam import ModalShapes
 
         if params is None:
-            from .plant.params import load_plant_params
+            from ..plant.params import load_plant_params
 
             params = load_plant_params()
         self.params = params

@@ -17,8 +17,8 @@ import numpy as np
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.core.diag import diag_slices
 
-from .harness import run_case
-from .paper_mode import GOAL_RAD
+from ..harness import run_case
+from .mode import GOAL_RAD
 
 SCENARIO = "paper-nominal-rest"
 

@@ -1,7 +1,7 @@
 """The virtual-CAN plant simulator: the arm's physics and its field devices on a bus.
 
 ``PlantSimulator(bus, plant_params, scenario, mode, seed, bus_profile="cia")`` owns a
-``Plant`` (hil/plant) and a ``DeviceSet`` (hil/devices: firmware models of the 10 nodes in
+``Plant`` (hil/plant) and a ``DeviceSet`` (hil/rig/devices: firmware models of the 10 nodes in
 the bus profile ``bus_profile``, a name or a configured ``BusProfile``) and talks to the
 controller only through CAN frames (the profile's DBC under can_dbc/). The devices answer
 SDO from power-on; in ``cia`` their process data flow once a master has commissioned them
@@ -69,7 +69,7 @@ def get_scenario(name: str, seed: int = 0):
     """``hil.scenarios.get_scenario(name, seed)`` when that module exists; otherwise the
     nominal scenario for "paper-nominal" / "paper-disturbed" (no disturbance)."""
     try:
-        from .scenarios import get_scenario as lookup
+        from ..scenarios import get_scenario as lookup
     except ImportError:
         lookup = None
     if lookup is not None:
@@ -161,8 +161,8 @@ class PlantSimulator:
         from hdfra_rt.can.bus import open_bus
         from hdfra_rt.errors import UserError
 
-        from .plant.model import Plant
-        from .plant.params import load_plant_params
+        from ..plant.model import Plant
+        from ..plant.params import load_plant_params
 
         if mode not in MODES:
             raise UserError(f"mode {mode!r}: expected one of {MODES}")
@@ -218,7 +218,7 @@ class PlantSimulator:
         self.end_reason = ""
         self.summary: dict = {}
         self._closed = False
-        self.injector = injector        # hil.faults.FaultInjector (None: no faults)
+        self.injector = injector        # hil.rig.faults.FaultInjector (None: no faults)
 
     # ------------------------------------------------------------------ threads
     def start(self) -> "PlantSimulator":

@@ -23,10 +23,10 @@ from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
 from hdfra_rt.io_types_py import (FRESH_ENC_J1, FRESH_ENCODERS, FRESH_PRES_J1, FRESH_PRESSURES,
                                   FRESH_STRAIN_L3, FRESH_STRAINS, FRESH_VALVE_J1)
 
-from .metrics import disturbance_error_ratio, reference_at, tracking_metrics
-from .plant.model import Plant
-from .plant.params import PlantParams, load_plant_params
-from .scenarios import Scenario
+from ..metrics import disturbance_error_ratio, reference_at, tracking_metrics
+from ..plant.model import Plant
+from ..plant.params import PlantParams, load_plant_params
+from ..scenarios import Scenario
 from hdfra_rt.reference import reference_table
 
 SETTLE_S = 1.0
@@ -177,17 +177,17 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
                progress: Callable[[float], None] | None = None, device_configs=None, faults=None,
                engine: str = "auto") -> RunResult:
     """The controller around the plant in-process, through the same device models and bus
-    schedule as the HIL rig (hil.devices.DeviceSet), without frames.
+    schedule as the HIL rig (hil.rig.devices.DeviceSet), without frames.
 
     ``engine``: "compiled" runs the substeps in hil.transports.direct_loop (the device
     models' per-substep work in C), "python" steps the DeviceSet objects, "auto" takes the
     compiled loop unless it cannot run the case (another plant class, a device-level
     fault): then the Python path, and the summary's ``engine.fallback_reason`` says why.
     ``faults``: ``drop`` (loss of device TPDOs, hil.transports.loss), the device-level
-    kinds of hil.faults and ``sync-jitter`` (Python path only); the others need a bus
+    kinds of hil.rig.faults and ``sync-jitter`` (Python path only); the others need a bus
     transport."""
-    from .devices import DeviceSet
-    from .faults import sync_lateness
+    from ..rig.devices import DeviceSet
+    from ..rig.faults import sync_lateness
 
     if engine not in ENGINES:
         raise UserError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
@@ -212,7 +212,7 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
     drops = [f for f in fault_list if f.kind == "drop"]
     loss = None
     if drops:
-        from .transports.loss import TpdoLoss, tpdo_count
+        from .loss import TpdoLoss, tpdo_count
 
         loss = TpdoLoss(drops, scenario.seed, tpdo_count(devices, n), devices.db)
     lateness = sync_lateness(fault_list, scenario.seed, n, h)
@@ -221,7 +221,7 @@ def run_direct(controller_name: str, scenario: Scenario, plant_params: PlantPara
     if engine == "python":
         reason = "the Python path was requested"
     else:
-        from .transports.direct_loop import unsupported_reason
+        from .direct_loop import unsupported_reason
 
         reason = unsupported_reason(devices, plant.sim, ctrl, fault_list)
         if reason is not None and engine == "compiled":
@@ -259,7 +259,7 @@ ENGINES = ("auto", "compiled", "python")
 def direct_faults(faults, profile=None) -> list:
     """The faults the direct transport can inject (``drop`` and the device-level kinds),
     parsed; any other kind is a user error naming it."""
-    from .faults import DEVICE_KINDS, TIMING_KINDS, parse_fault
+    from ..rig.faults import DEVICE_KINDS, TIMING_KINDS, parse_fault
 
     out = [parse_fault(f, profile) if isinstance(f, str) else f for f in faults or ()]
     for f in out:
@@ -270,7 +270,7 @@ def direct_faults(faults, profile=None) -> list:
 
 
 def _device_injector(faults, seed, h, substeps, profile=None):
-    from .faults import DEVICE_KINDS, FaultInjector
+    from ..rig.faults import DEVICE_KINDS, FaultInjector
 
     device = [f for f in faults if f.kind in DEVICE_KINDS]
     return FaultInjector(device, seed, profile=profile, substep_s=h, major_substeps=substeps) if device else None
@@ -315,8 +315,8 @@ def _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, pro
     ``lateness[k]``: SYNC k is taken that late (s; ``sync-jitter``): the plant and the
     valves' current loops run h + lateness[k+1] - lateness[k] from one SYNC to the next, so
     the devices sample and the valves latch late, while the controller counts substeps."""
-    from .devices import Measured, PlantTruth
-    from .transports.loss import SLOT_OF
+    from ..rig.devices import Measured, PlantTruth
+    from .loss import SLOT_OF
 
     truth = PlantTruth()
     view = Measured() if loss is not None else None
@@ -376,7 +376,7 @@ def _steps_python(devices, plant, ctrl, scenario, h, n, loss, injector, out, pro
 def _steps_compiled(devices, plant, ctrl, scenario, h, n, loss, out, progress) -> int:
     """The same substeps in hil.transports.direct_loop, in chunks (progress between them);
     the controller is activated from Python when the loop asks for it."""
-    from .transports.direct_loop import DirectLoop
+    from .direct_loop import DirectLoop
 
     if hasattr(scenario, "disturbance_table"):
         dist = scenario.disturbance_table(n, h)

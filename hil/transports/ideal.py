@@ -20,9 +20,9 @@ from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
 from hdfra_rt.io_types_py import FRESH_ENCODERS, FRESH_PRESSURES, FRESH_STRAINS
 from hdfra_rt.reference import reference_table
 
-from .closed_loop import RunResult, _result
-from .plant.model import Plant
-from .scenarios import Scenario
+from .direct import RunResult, _result
+from ..plant.model import Plant
+from ..scenarios import Scenario
 
 IO_NOTE = "ideal: exact states every substep, currents applied at once (the paper's simulation)"
 ALL_FRESH = FRESH_ENCODERS | FRESH_PRESSURES | FRESH_STRAINS

@@ -154,7 +154,7 @@ def plot_results(results: dict, out_dir: str) -> list[str]:
         if "cc" in runs:
             from hdfra_rt.core.controllers import diag_slices
 
-            from .metrics import lowpass
+            from ..metrics import lowpass
 
             r = runs["cc"]
             sl = diag_slices()

@@ -8,7 +8,7 @@ paper's own model, measured the way section 5 measures it.
   (1/10) int |e| dt (a mean absolute error: `mae_rad`), IATER int |de/dt| dt (`iater`) and
   IAOCD int |dI/dt| dt (`iaocd`), with the true root mean square beside them (`rmse_rad`).
 * The goal of issue 16 is checked as bars: CC's paper-RMSE <= 2e-4 rad on every joint,
-  CC < ADRC < PID, ADRC >= 5 x CC. When a bar fails, hil.paper_diagnosis says which element
+  CC < ADRC < PID, ADRC >= 5 x CC. When a bar fails, hil.paper.diagnosis says which element
   of the printed scheme fails, how, and the measurement behind it.
 """
 from __future__ import annotations
