@@ -69,8 +69,9 @@ def disturbance_error_ratio(t, estimate, truth, settle_s=1.0, band_hz=None, dt=N
     if band_hz:
         est, tru = lowpass(est, dt, band_hz), lowpass(tru, dt, band_hz)
     ss = t >= settle_s
-    num = np.sqrt(np.mean((est[ss] - tru[ss]) ** 2, axis=0))
-    den = np.sqrt(np.mean(tru[ss] ** 2, axis=0))
+    with np.errstate(over="ignore"):    # an estimate that diverged (a faulted run) reads inf
+        num = np.sqrt(np.mean((est[ss] - tru[ss]) ** 2, axis=0))
+        den = np.sqrt(np.mean(tru[ss] ** 2, axis=0))
     return [float(n / d) if d > 0 else float("nan") for n, d in zip(num, den)]
 
 

@@ -30,11 +30,15 @@ def run_hil_bench(quick: bool = False, duration_s: float | None = None) -> dict:
     t0 = time.perf_counter()
     result = run_case("cc", "paper-nominal", transport="virtual", mode="lockstep", duration_s=duration)
     total = time.perf_counter() - t0
-    loop = result.summary["wall_s"]
-    scaled = loop * 10.0 / duration
+    wall = result.summary["wall_s"]                 # commissioning + the loop + the safe stop
+    loop = result.summary["loop_wall_s"]            # the loop alone
+    # a 10 s run: its own commissioning and stop once, the loop scaled (a quick run's start-up
+    # scaled by 10 / 1.5 would read 2x slow)
+    scaled = (wall - loop) + loop * 10.0 / duration
     out = {
         "duration_s": duration,
         "lockstep_10s_wall_s": scaled,
+        "wall_s": wall,
         "loop_wall_s": loop,
         "total_wall_s_incl_boot": total,
         "realtime_factor": duration / loop,
@@ -43,7 +47,7 @@ def run_hil_bench(quick: bool = False, duration_s: float | None = None) -> dict:
         "meets_target": scaled <= TARGET_WALL_S,
         "frames": result.summary["bus"]["frames_sent"] + result.summary["bus"]["frames_received"],
         "rmse_ss_rad": result.summary["metrics"]["rmse_ss_rad"],
-        "note": "scaled from the run's duration when not 10 s" if duration != 10.0 else "",
+        "note": "the loop scaled from the run's duration, commissioning and stop once" if duration != 10.0 else "",
     }
     direct = run_direct_bench(quick)
     out["direct_10s_wall_s"] = direct["wall_10s_s"]
@@ -142,8 +146,8 @@ def run_direct_parity(duration_s: float = 10.0, cases=TABLE5_CASES) -> dict:
 def format_hil(r: dict) -> str:
     lines = [
         f"  lockstep CC over virtual, {r['duration_s']:g} s simulated: loop {r['loop_wall_s']:.2f} s wall "
-        f"({r['substep_us']:.0f} us per substep, {r['frames']} frames), "
-        f"{r['total_wall_s_incl_boot']:.2f} s with boot",
+        f"({r['substep_us']:.0f} us per substep, {r['frames']} frames), commissioning and stop "
+        f"{r['wall_s'] - r['loop_wall_s']:.2f} s, {r['total_wall_s_incl_boot']:.2f} s with boot",
         f"  10 s lockstep wall time {r['lockstep_10s_wall_s']:.2f} s (target <= {r['target_wall_s']:g} s: "
         f"{'met' if r['meets_target'] else 'NOT met'}); realtime factor {r['realtime_factor']:.2f}",
     ]

@@ -161,7 +161,7 @@ def run_row(row, rules: dict | None = None) -> dict:
         if safety.get("tripped"):
             first = safety.get("first") or {}
             out["safety_trip"] = str(first.get("cause", "tripped"))
-        loop_wall = float(s["wall_s"])
+        loop_wall = float(s.get("loop_wall_s", s["wall_s"]))   # bus transports: without commissioning
         if bits & (STATUS_BITS["NONFINITE_INPUT"] | STATUS_BITS["NONFINITE_OUTPUT"]) or \
                 not np.all(np.isfinite([out[f"rmse_ss_rad_{j}"] for j in JOINTS])):
             trips.append("nonfinite")

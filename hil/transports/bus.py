@@ -228,6 +228,7 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
         node.lockstep_timeout_s = 2.0 if transport == "virtual" else 30.0
         node.burst_gap_s = 0.005      # a floor: the node adapts it to the machine's speed
         try:
+            t_loop0 = time.perf_counter()
             with rec.progress_while(node):
                 timing = _run_loop(node, ctrl_cfg, n, mode, rt_priority, timing_log, progress,
                                    on_runtime=proc.stop_runtime_on_exit if proc is not None else None)
@@ -235,6 +236,7 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
             if proc is not None and proc.exited_early:
                 raise DeviceError(proc.exit_description()) from None
             raise
+        loop_wall = time.perf_counter() - t_loop0     # the substeps alone: no commissioning, no stop
         completed = True
     finally:
         if bridge is not None:
@@ -264,6 +266,7 @@ def _run_bus(controller, scenario, spec, plant_spec, transport, mode, plant_para
             proc.cleanup()
     res = _metrics_from_truth(controller, scenario, ctrl_cfg, duration, transport, mode, table, truth, rec,
                               node, wall, bus_stats, schedule, timing)
+    res.summary["loop_wall_s"] = loop_wall
     res.summary["bus_profile"] = profile.name
     res.summary["safety"] = supervisor.results()
     res.summary["faults"] = _fault_results(injector, supervisor, timing, h, truth, sim)

@@ -32,6 +32,11 @@ def test_cli_sections_and_json(tmp_path, capsys):
     # reported only an error)
     assert "error" not in d["hil"], d["hil"]
     assert d["hil"]["lockstep_10s_wall_s"] > 0 and d["hil"]["direct_10s_wall_s"] > 0
+    # a 10 s run's figure: the quick run's loop scaled, its commissioning and stop counted once
+    h = d["hil"]
+    assert 0 < h["loop_wall_s"] < h["wall_s"] < h["total_wall_s_incl_boot"]
+    assert h["lockstep_10s_wall_s"] == pytest.approx(
+        h["wall_s"] - h["loop_wall_s"] + h["loop_wall_s"] * 10.0 / h["duration_s"])
     assert d["hil"]["direct_parity"]["within_tolerance"]
     out = capsys.readouterr().out
     assert "[plant]" in out and "realtime factor" in out and "solve_ivp ratio" in out
