@@ -10,12 +10,10 @@ reported as {"error": "..."} without failing the others. JSON: {"codec": {...},
 from __future__ import annotations
 
 import argparse
-import importlib
-import inspect
 import sys
-import traceback
 from typing import Any
 
+from ..bench import sections
 from ..cli_common import write_json
 from ..cli_types import number
 from ..errors import UserError
@@ -64,24 +62,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _call(fn: Any, **kwargs: Any) -> Any:
-    """Pass only the keyword arguments the section function accepts."""
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return fn()
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
-        return fn(**kwargs)
-    return fn(**{k: v for k, v in kwargs.items() if k in params})
-
-
 def run_section(name: str, args: argparse.Namespace) -> dict:
     module_name, func_name = SECTIONS[name]
-    try:
-        module = importlib.import_module(module_name)
-        fn = getattr(module, func_name)
-    except Exception as exc:  # noqa: BLE001 - a missing section degrades to an error entry
-        return {"error": f"section unavailable: {type(exc).__name__}: {exc}"}
     kwargs: dict[str, Any] = {"quick": args.quick}
     if name == "loop":
         kwargs = {
@@ -102,35 +84,18 @@ def run_section(name: str, args: argparse.Namespace) -> dict:
             "worker": args.loop_worker,
             "log": lambda text: print(text, file=sys.stderr, flush=True),
         }
-    try:
-        result = _call(fn, **kwargs)
-    except Exception as exc:  # noqa: BLE001
-        if getattr(args, "debug", False):
-            traceback.print_exc()
-        return {"error": f"{type(exc).__name__}: {exc}"}
-    return result if isinstance(result, dict) else {"result": result}
+    return sections.run_section(module_name, func_name, kwargs, debug=getattr(args, "debug", False))
 
 
 def _print_section(name: str, res: dict) -> None:
     print(f"[{name}]")
-    if "error" in res and len(res) == 1:
-        print(f"  error: {res['error']}")
+    if sections.print_if_error(res):
         return
     if name == "loop":
         _print_loop(res)
         return
-    for key, val in _flatten(res):
+    for key, val in sections.flatten(res):
         print(f"  {key} = {val}")
-
-
-def _flatten(d: dict, prefix: str = "") -> list[tuple[str, Any]]:
-    out = []
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.extend(_flatten(v, f"{prefix}{k}."))
-        else:
-            out.append((f"{prefix}{k}", v))
-    return out
 
 
 def _row(label: str, s: dict) -> str:

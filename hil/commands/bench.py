@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import inspect
 import sys
-import traceback
 from typing import Any
 
+from hdfra_rt.bench import sections
 from hdfra_rt.cli_common import write_json
 from hdfra_rt.cli_outputs import check_outputs
 from hdfra_rt.cli_types import number
@@ -41,17 +40,6 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _call(fn: Any, **kwargs: Any) -> Any:
-    """Pass only the keyword arguments the section function accepts."""
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return fn()
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
-        return fn(**kwargs)
-    return fn(**{k: v for k, v in kwargs.items() if k in params})
-
-
 def _section_kwargs(name: str, args: argparse.Namespace) -> dict[str, Any]:
     kwargs: dict[str, Any] = {"quick": args.quick}
     if name == "plant":
@@ -61,35 +49,13 @@ def _section_kwargs(name: str, args: argparse.Namespace) -> dict[str, Any]:
 
 def run_section(name: str, args: argparse.Namespace) -> dict:
     module_name, func_name, _ = SECTIONS[name]
-    try:
-        module = importlib.import_module(module_name)
-        fn = getattr(module, func_name)
-    except Exception as exc:  # noqa: BLE001 - a missing section degrades to an error entry
-        return {"error": f"section unavailable: {type(exc).__name__}: {exc}"}
-    kwargs = _section_kwargs(name, args)
-    try:
-        result = _call(fn, **kwargs)
-    except Exception as exc:  # noqa: BLE001
-        if getattr(args, "debug", False):
-            traceback.print_exc()
-        return {"error": f"{type(exc).__name__}: {exc}"}
-    return result if isinstance(result, dict) else {"result": result}
-
-
-def _flatten(d: dict, prefix: str = "") -> list[tuple[str, Any]]:
-    out = []
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.extend(_flatten(v, f"{prefix}{k}."))
-        else:
-            out.append((f"{prefix}{k}", v))
-    return out
+    return sections.run_section(module_name, func_name, _section_kwargs(name, args),
+                                debug=getattr(args, "debug", False))
 
 
 def _print_section(name: str, res: dict) -> None:
     print(f"[{name}]")
-    if "error" in res and len(res) == 1:
-        print(f"  error: {res['error']}")
+    if sections.print_if_error(res):
         return
     module_name, _, fmt_name = SECTIONS[name]
     try:
@@ -99,7 +65,7 @@ def _print_section(name: str, res: dict) -> None:
     if fmt is not None:
         print(fmt(res))
         return
-    for key, val in _flatten(res):
+    for key, val in sections.flatten(res):
         print(f"  {key} = {val}")
 
 

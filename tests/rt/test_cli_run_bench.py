@@ -160,3 +160,11 @@ def test_parse_cyclictest_histogram():
     assert r["max"] == 99.0 and r["min"] == 1
     with pytest.raises(ValueError):
         parse_cyclictest_histogram("nothing")
+
+
+def test_a_section_gets_only_the_options_it_accepts():
+    from hdfra_rt.bench.sections import call_accepted, flatten
+
+    assert call_accepted(lambda quick=False: {"quick": quick}, quick=True, cycles=5) == {"quick": True}
+    assert call_accepted(lambda **kw: kw, quick=True, cycles=5) == {"quick": True, "cycles": 5}
+    assert flatten({"loop": {"median": {"p99": 1.0}}, "n": 2}) == [("loop.median.p99", 1.0), ("n", 2)]
