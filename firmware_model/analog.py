@@ -1,4 +1,11 @@
-"""The adapter part the two-channel analogue input nodes share (pressure pair, strain gauges).
+"""What the two-channel analogue input nodes share (pressure pair, strain gauges): the
+model's status and EMCY (``TwoChannelSensor``) and the adapter's part (``AnalogInputs``).
+
+``TwoChannelSensor`` is the base of ``PressureTransducer`` and ``StrainGauges``: the
+subclass quantises and clamps one reading (``_one(v) -> (value, clamped)``) and ``_pair``
+samples both: status FAULT if injected, OVER_RANGE if a reading was clamped, else OK;
+entering a non-OK status sends one EMCY (SENSOR for FAULT, SENSOR_OUT_OF_RANGE with the
+channel, 1 or 2), back to OK sends ERROR_RESET.
 
 ``AnalogInputs`` is mixed into ``PressureNode`` and ``StrainNode`` (before
 ``CanopenNode``). The subclass names its roles (value 1, value 2, status) and the CiA
@@ -17,11 +24,41 @@ from __future__ import annotations
 
 from canopen.sdo import SdoAbortedError
 
+from .canopen import Emcy
 from .od import ABORT_RANGE
 from .pdo import Tpdo
 from .signals import signal_quant, value_table
 
 AI_NOT_VALID, AI_POSITIVE_OVERLOAD, AI_NEGATIVE_OVERLOAD = 1, 2, 4
+
+
+class TwoChannelSensor:
+    def __init__(self):
+        self.emcy_out: list[Emcy] = []
+        self.reset()
+
+    def reset(self) -> None:
+        self.status = "OK"
+        self.fault_injected = False
+
+    def _one(self, v: float) -> tuple[float, bool]:
+        raise NotImplementedError
+
+    def _pair(self, v1: float, v2: float, t: float) -> tuple[float, float, str]:
+        a, over_a = self._one(v1)
+        b, over_b = self._one(v2)
+        status = "FAULT" if self.fault_injected else ("OVER_RANGE" if over_a or over_b else "OK")
+        if status != self.status:
+            if status == "OK":
+                self.emcy_out.append(Emcy(t, "ERROR_RESET", "NO_ERROR"))
+            else:
+                self.emcy_out.append(Emcy(t, "SENSOR" if status == "FAULT" else "SENSOR_OUT_OF_RANGE",
+                                          "MANUFACTURER", 1 if over_a else 2))
+        self.status = status
+        return a, b, status
+
+    def set_fault(self, active: bool) -> None:
+        self.fault_injected = bool(active)
 
 
 class AnalogInputs:

@@ -4,9 +4,8 @@ Pure model ``PressureTransducer``: ``sample(pa, pb, t)`` -> (pa, pb, status). Ea
 ``round((p + sigma*n) / resolution) * resolution`` with n standard normal from the node's
 seeded generator (``signals.node_rng(seed, node_id)``: reproducible per seed, independent
 per node), clamped to [range_min_pa, range_max_pa]. Status (DBC table SensorStatus):
-FAULT if injected, OVER_RANGE if a port's reading had to be clamped, else OK. Entering a
-non-OK status sends one EMCY (SENSOR_OUT_OF_RANGE, SENSOR for FAULT); back to OK sends
-ERROR_RESET. Sampled on SYNC (when the node's process data are due).
+FAULT if injected, OVER_RANGE if a port's reading had to be clamped, else OK, with its
+EMCY (``analog.TwoChannelSensor``). Sampled on SYNC (when the node's process data are due).
 
 ``PressureNode`` adapts it to a bus profile (roles ``pressure.a``, ``pressure.b``,
 ``pressure.status``):
@@ -22,8 +21,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .analog import AnalogInputs
-from .canopen import CanopenNode, Emcy, NodeConfig
+from .analog import AnalogInputs, TwoChannelSensor
+from .canopen import CanopenNode, NodeConfig
 from .signals import GaussianNoise
 
 
@@ -41,17 +40,12 @@ class PressureConfig(NodeConfig):
             raise ValueError("resolution_pa must be > 0 and noise_sigma_pa >= 0")
 
 
-class PressureTransducer:
+class PressureTransducer(TwoChannelSensor):
     def __init__(self, config: PressureConfig | None = None, noise: GaussianNoise | None = None):
         self.cfg = config or PressureConfig()
         self.resolution_pa = float(self.cfg.resolution_pa)     # the PV unit in cia
         self.noise = noise
-        self.emcy_out: list[Emcy] = []
-        self.reset()
-
-    def reset(self) -> None:
-        self.status = "OK"
-        self.fault_injected = False
+        super().__init__()
 
     def _one(self, p: float) -> tuple[float, bool]:
         cfg = self.cfg
@@ -65,20 +59,7 @@ class PressureTransducer:
         return v, False
 
     def sample(self, pa: float, pb: float, t: float) -> tuple[float, float, str]:
-        a, over_a = self._one(pa)
-        b, over_b = self._one(pb)
-        status = "FAULT" if self.fault_injected else ("OVER_RANGE" if over_a or over_b else "OK")
-        if status != self.status:
-            if status == "OK":
-                self.emcy_out.append(Emcy(t, "ERROR_RESET", "NO_ERROR"))
-            else:
-                self.emcy_out.append(Emcy(t, "SENSOR" if status == "FAULT" else "SENSOR_OUT_OF_RANGE",
-                                          "MANUFACTURER", 1 if over_a else 2))
-        self.status = status
-        return a, b, status
-
-    def set_fault(self, active: bool) -> None:
-        self.fault_injected = bool(active)
+        return self._pair(pa, pb, t)
 
 
 class PressureNode(AnalogInputs, CanopenNode):

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .analog import AnalogInputs
-from .canopen import CanopenNode, Emcy, NodeConfig
+from .analog import AnalogInputs, TwoChannelSensor
+from .canopen import CanopenNode, NodeConfig
 from .signals import GaussianNoise
 
 
@@ -55,7 +55,7 @@ def reconstruction_matrix(G: np.ndarray) -> np.ndarray:
     return np.linalg.inv(G)
 
 
-class StrainGauges:
+class StrainGauges(TwoChannelSensor):
     def __init__(self, G: np.ndarray, config: StrainConfig | None = None, noise: GaussianNoise | None = None):
         self.cfg = config or StrainConfig()
         G = np.asarray(G, dtype=float)
@@ -64,12 +64,7 @@ class StrainGauges:
         self.g = (float(G[0, 0]), float(G[0, 1]), float(G[1, 0]), float(G[1, 1]))
         self.resolution = float(self.cfg.resolution)     # the PV unit in cia
         self.noise = noise
-        self.emcy_out: list[Emcy] = []
-        self.reset()
-
-    def reset(self) -> None:
-        self.status = "OK"
-        self.fault_injected = False
+        super().__init__()
 
     def _one(self, e: float) -> tuple[float, bool]:
         cfg = self.cfg
@@ -88,20 +83,7 @@ class StrainGauges:
 
     def sample(self, p1: float, p2: float, t: float) -> tuple[float, float, str]:
         e1, e2 = self.true_strain(p1, p2)
-        a, over_a = self._one(e1)
-        b, over_b = self._one(e2)
-        status = "FAULT" if self.fault_injected else ("OVER_RANGE" if over_a or over_b else "OK")
-        if status != self.status:
-            if status == "OK":
-                self.emcy_out.append(Emcy(t, "ERROR_RESET", "NO_ERROR"))
-            else:
-                self.emcy_out.append(Emcy(t, "SENSOR" if status == "FAULT" else "SENSOR_OUT_OF_RANGE",
-                                          "MANUFACTURER", 1 if over_a else 2))
-        self.status = status
-        return a, b, status
-
-    def set_fault(self, active: bool) -> None:
-        self.fault_injected = bool(active)
+        return self._pair(e1, e2, t)
 
 
 class StrainNode(AnalogInputs, CanopenNode):
