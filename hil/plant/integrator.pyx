@@ -14,11 +14,7 @@ from hil.plant.spd_solve cimport cholesky_solve5
 import numpy as np
 cimport numpy as cnp
 
-cdef extern from "hdfra_rt/core/arm_dynamics.h" nogil:   # the controller package's model, generated once
-    void arm_mass_matrix(const double *q, const double *prm, double *D)
-    void arm_bias(const double *q, const double *qd, const double *prm, double *h)
-    void arm_dynamics(const double *q, const double *qd, const double *prm, double *D, double *h)
-    void arm_energy(const double *q, const double *qd, const double *prm, double *kin_pot)
+from hil.plant.arm_model cimport arm_dynamics, arm_mass_matrix_of, arm_bias_of, arm_energy_of
 
 
 cdef inline double _pos(double x) noexcept nogil:
@@ -270,36 +266,18 @@ cdef class CompiledPlant:
         }
 
     def mass_matrix(self, q):
-        cdef double qq[5]
-        cdef double D[25]
-        cdef int i
-        for i in range(5):
-            qq[i] = q[i]
-        arm_mass_matrix(qq, self.model.arm, D)
-        return np.array([D[i] for i in range(25)]).reshape(5, 5)
+        return np.array(arm_mass_matrix_of(self.model.arm, q)).reshape(5, 5)
 
     def bias(self, q, qd):
-        cdef double qq[5]
-        cdef double vv[5]
-        cdef double hh[5]
-        cdef int i
-        for i in range(5):
-            qq[i] = q[i]
-            vv[i] = qd[i]
-        arm_bias(qq, vv, self.model.arm, hh)
-        return np.array([hh[i] for i in range(5)])
+        return np.array(arm_bias_of(self.model.arm, q, qd))
 
     def energy(self, y=None):
         """(kinetic, potential) of the arm in J (potential includes bending)."""
-        cdef double qq[5]
-        cdef double vv[5]
-        cdef double e[2]
+        cdef double yy[19]
         cdef int i
-        for i in range(5):
-            qq[i] = self.y[i] if y is None else y[i]
-            vv[i] = self.y[IY_QD + i] if y is None else y[IY_QD + i]
-        arm_energy(qq, vv, self.model.arm, e)
-        return (e[0], e[1])
+        for i in range(IY_QD + 5):          # q and qd
+            yy[i] = self.y[i] if y is None else y[i]
+        return arm_energy_of(self.model.arm, yy, yy + IY_QD)
 
     # --- integration ------------------------------------------------------------------
     def step(self, currents, double dt):
