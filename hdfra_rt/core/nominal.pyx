@@ -7,8 +7,7 @@ cdef extern from "nominal_rigid.h" nogil:
     void nominal_G1(const double *q, const double *prm, double *G)
     void nominal_Phi1(const double *q, const double *qd, const double *prm, double *phi)
 
-cdef extern from "arm_dynamics.h" nogil:
-    void arm_mass_matrix(const double *q, const double *prm, double *D)
+from hdfra_rt.core.arm_dynamics cimport arm_mass_matrix
 
 
 cdef void nominal_rigid(const NominalModel* m, const double* gamma, const double* gamma_dot,

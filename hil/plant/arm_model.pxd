@@ -1,13 +1,8 @@
 # The arm's rigid-flexible model as both compiled plants use it (integrator.pyx,
-# paper_integrator.pyx): the generated C functions (hdfra_rt/core/arm_dynamics.h, generated
-# once in the controller package) and the accessors behind their Python methods
+# paper_integrator.pyx): the controller package's generated functions
+# (hdfra_rt/core/arm_dynamics.pxd) and the accessors behind the plants' Python methods
 # mass_matrix / bias / energy (one copy, inlined into each).
-
-cdef extern from "hdfra_rt/core/arm_dynamics.h" nogil:
-    void arm_mass_matrix(const double *q, const double *prm, double *D)
-    void arm_bias(const double *q, const double *qd, const double *prm, double *h)
-    void arm_dynamics(const double *q, const double *qd, const double *prm, double *D, double *h)
-    void arm_energy(const double *q, const double *qd, const double *prm, double *kin_pot)
+from hdfra_rt.core.arm_dynamics cimport arm_mass_matrix, arm_bias, arm_dynamics, arm_energy
 
 
 cdef inline list arm_mass_matrix_of(const double *prm, q):
