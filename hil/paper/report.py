@@ -128,14 +128,8 @@ def plot_results(results: dict, out_dir: str) -> list[str]:
             axes[j, 1].axhline(5e-4, color="grey", lw=0.6, ls=":")
         axes[0, 0].legend(loc="upper right", fontsize=8)
         axes[0, 1].legend(loc="upper right", fontsize=8)
-        axes[2, 0].set_xlabel("t (s)")
-        axes[2, 1].set_xlabel("t (s)")
-        fig.suptitle(f"Tracking, {scen} (dotted: 5e-4 rad)")
-        fig.tight_layout()
-        path = os.path.join(out_dir, f"tracking_{scen}.png")
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(_save(plt, fig, axes[2], os.path.join(out_dir, f"tracking_{scen}.png"),
+                             f"Tracking, {scen} (dotted: 5e-4 rad)"))
         # currents (Figures 6 / 8)
         fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
         for j in range(3):
@@ -143,13 +137,8 @@ def plot_results(results: dict, out_dir: str) -> list[str]:
                 axes[j].plot(r.t, r.current[:, j] * 1e3, color=COLORS.get(c), lw=0.8, label=c.upper())
             axes[j].set_ylabel(f"I{j + 1} (mA)")
         axes[0].legend(fontsize=8)
-        axes[2].set_xlabel("t (s)")
-        fig.suptitle(f"Valve currents, {scen}")
-        fig.tight_layout()
-        path = os.path.join(out_dir, f"currents_{scen}.png")
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(_save(plt, fig, [axes[2]], os.path.join(out_dir, f"currents_{scen}.png"),
+                             f"Valve currents, {scen}"))
         # observer (Figure 9): CC's x3 estimate vs the plant's truth
         if "cc" in runs:
             from hdfra_rt.core.controllers import diag_slices
@@ -173,14 +162,20 @@ def plot_results(results: dict, out_dir: str) -> list[str]:
                 axes[j].set_ylabel(f"x3,{j + 1} (rad/s^2)")
                 axes[j].set_ylim(*_robust_limits([tru_lp[:, j], est_lp[:, j]], r.t))
             axes[0].legend(fontsize=8)
-            axes[2].set_xlabel("t (s)")
-            fig.suptitle(f"SRS lumped disturbance: estimate vs truth (both in the 5 Hz band), {scen}")
-            fig.tight_layout()
-            path = os.path.join(out_dir, f"observer_{scen}.png")
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            written.append(path)
+            written.append(_save(plt, fig, [axes[2]], os.path.join(out_dir, f"observer_{scen}.png"),
+                                 f"SRS lumped disturbance: estimate vs truth (both in the 5 Hz band), {scen}"))
     return written
+
+
+def _save(plt, fig, bottom_axes, path: str, title: str) -> str:
+    """Time on the bottom row, the title, and the figure written to ``path`` and closed."""
+    for ax in bottom_axes:
+        ax.set_xlabel("t (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _robust_limits(series, t, settle=1.0):
