@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import ConfigError
 from .bus import BUS_RULES, bus_fields
 from .ceilings import GAINS, PHYSICAL, apply_ceilings
-from .schema import Field, Schema, load_toml
+from .schema import Field, Schema, ValidatedConfig, load_toml
 
 DEFAULT_CONTROLLER_FILE = Path(__file__).with_name("controller.toml")
 PAPER_TABLE4_FILE = Path(__file__).with_name("paper_table4.toml")
@@ -261,12 +261,8 @@ CONTROLLER_SCHEMA = Schema("controller", FIELDS, RULES)
 
 
 @dataclass(frozen=True)
-class ControllerConfig:
-    values: Mapping[str, Any]
-    source: str
-
-    def __getitem__(self, key: str) -> Any:
-        return self.values[key]
+class ControllerConfig(ValidatedConfig):
+    """The controller's validated configuration, with its schedule and bus settings at hand."""
 
     @property
     def major_period_s(self) -> float:
@@ -286,9 +282,6 @@ class ControllerConfig:
         from .bus import BusSettings
 
         return BusSettings.of(self)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.values.items()}
 
 
 def load_controller_config(path: str | Path | None = None,

@@ -113,6 +113,18 @@ class Schema:
         ]
 
 
+@dataclass(frozen=True)
+class ValidatedConfig:
+    """A configuration its schema has checked: dotted key -> value, and where it came from
+    (a file, or "packaged"). The base of the controller, safety and plant configurations."""
+
+    values: Mapping[str, Any]
+    source: str
+
+    def __getitem__(self, key: str) -> Any:
+        return self.values[key]
+
+
 def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     flat: dict[str, Any] = {}
     for key, value in tree.items():

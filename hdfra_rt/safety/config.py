@@ -13,7 +13,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from ..config.schema import Field, Schema, load_toml
+from ..config.schema import Field, Schema, ValidatedConfig, load_toml
 from ..errors import ConfigError
 
 DEFAULT_SAFETY_FILE = Path(__file__).with_name("safety.toml")
@@ -107,15 +107,8 @@ SAFETY_SCHEMA = Schema("safety", FIELDS, RULES)
 
 
 @dataclass(frozen=True)
-class SafetyConfig:
-    values: Mapping[str, Any]
-    source: str
-
-    def __getitem__(self, key: str) -> Any:
-        return self.values[key]
-
-    def to_dict(self) -> dict[str, Any]:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.values.items()}
+class SafetyConfig(ValidatedConfig):
+    """The supervisor's validated thresholds and limits (docs/safety.md)."""
 
 
 def load_safety_config(path: str | Path | None = None,

@@ -20,7 +20,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from hdfra_rt.config.schema import Field, Schema, load_toml
+from hdfra_rt.config.schema import Field, Schema, ValidatedConfig, load_toml
 from hdfra_rt.errors import ConfigError
 
 from .params import ALIASES, PLANT_SCHEMA, PlantParams
@@ -80,15 +80,10 @@ PAPER_PLANT_SCHEMA = Schema(
 
 
 @dataclass(frozen=True)
-class PaperPlantParams:
+class PaperPlantParams(ValidatedConfig):
     """Validated parameters of the paper's plant and the eq. 15 coefficients."""
 
-    values: Mapping[str, Any]
-    source: str
     kind = "paper"
-
-    def __getitem__(self, key: str) -> Any:
-        return self.values[key]
 
     # the same arm keys, so the same mechanics as the physical plant's
     arm_vector = PlantParams.arm_vector
@@ -124,9 +119,6 @@ class PaperPlantParams:
         """The chamber pressures reported beside the torque are P_1/2 +- P_L/2 (eq. 13's
         load pressure P_L = u / V_h between them)."""
         return 0.5 * self["hydraulics.supply_pressure_pa"]
-
-    def to_dict(self) -> dict[str, Any]:
-        return dict(self.values)
 
 
 def is_paper_plant_file(raw: Mapping[str, Any]) -> bool:

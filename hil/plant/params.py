@@ -15,7 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hdfra_rt.config.ceilings import PHYSICAL, apply_ceilings
-from hdfra_rt.config.schema import Field, Schema, load_toml
+from hdfra_rt.config.schema import Field, Schema, ValidatedConfig, load_toml
 from hdfra_rt.errors import ConfigError
 
 from .modes import ModalShapes, beam_frequency_hz, pinned_free_roots
@@ -114,15 +114,10 @@ PLANT_SCHEMA = Schema(
 
 
 @dataclass(frozen=True)
-class PlantParams:
+class PlantParams(ValidatedConfig):
     """Validated plant parameters plus the derived constants the compiled plant needs."""
 
-    values: Mapping[str, Any]
-    source: str
     kind = "physical"            # the valve-controlled plant (PaperPlantParams.kind: "paper")
-
-    def __getitem__(self, key: str) -> Any:
-        return self.values[key]
 
     # --- mechanics -------------------------------------------------------------------
     @property
@@ -172,9 +167,6 @@ class PlantParams:
             v["hydraulics.leakage_coefficient_m3_pa_s"], v["hydraulics.pressure_floor_pa"],
             v["hydraulics.relief_pressure_pa"],
         ], dtype=float)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dict(self.values)
 
 
 def resolve_key(key: str) -> str:
