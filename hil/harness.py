@@ -11,8 +11,8 @@ import sys
 
 from hdfra_rt.errors import UserError
 
-from .transports.direct import run_direct
 from .scenarios import get_scenario
+from .transports.direct import run_direct
 
 
 def check_faults(faults, transport: str, duration_s: float, ctrl_cfg=None):
@@ -24,8 +24,8 @@ def check_faults(faults, transport: str, duration_s: float, ctrl_cfg=None):
         return []
     from hdfra_rt.config.controller import load_controller_config
 
-    from .transports.direct import direct_faults
     from .rig.faults import parse_faults
+    from .transports.direct import direct_faults
 
     profile = (ctrl_cfg or load_controller_config()).bus.profile()
     parsed = direct_faults(faults, profile) if transport == "direct" else parse_faults(faults, profile)

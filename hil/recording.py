@@ -19,10 +19,10 @@ def record_closed_loop(ctrl, cfg, duration_s=0.3, scenario=None, plant_params=No
     ``sample_late_s[k]``: the SYNC lateness the controllers are told at substep k (the
     sensors still sample on the grid: an input test of the compensation, e.g. the twin's).
     """
-    from .transports.direct import SensorModel, ValveAmplifiers
     from .plant.model import Plant
     from .plant.params import load_plant_params
     from .scenarios import get_scenario
+    from .transports.direct import SensorModel, ValveAmplifiers
     from hdfra_rt.reference import reference_table
 
     from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices

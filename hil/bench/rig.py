@@ -60,9 +60,9 @@ def run_direct_bench(quick: bool = False, repeats: int = 3) -> dict:
     """The compiled direct loop on a CC nominal case (10 s, or 2 s scaled when quick)."""
     import numpy as np
 
-    from ..transports.direct import compiled_config, run_direct
     from ..plant.model import Plant
     from ..scenarios import get_scenario
+    from ..transports.direct import compiled_config, run_direct
 
     duration = 2.0 if quick else 10.0
     repeats = 1 if quick else repeats
@@ -110,8 +110,8 @@ def run_direct_parity(duration_s: float = 10.0, cases=TABLE5_CASES) -> dict:
     metric of any joint, per case and overall, and whether the runs are bit-identical."""
     import numpy as np
 
-    from ..transports.direct import compiled_config, run_direct
     from ..scenarios import get_scenario
+    from ..transports.direct import compiled_config, run_direct
 
     cfg = compiled_config()
     rows = []

@@ -54,9 +54,9 @@ def apply_value(over: dict, key: str, value: float, index: int | None = None, pl
 
 def build_inputs(over: dict, plant_file: str = "", config_file: str = ""):
     """(PlantParams, ControllerConfig, DeviceConfigs, [fault spec]) for an override mapping."""
-    from ..transports.direct import compiled_config
-    from ..rig.devices import DeviceConfigs
     from ..plant.params import load_plant_params
+    from ..rig.devices import DeviceConfigs
+    from ..transports.direct import compiled_config
 
     plant = load_plant_params(plant_file or None, {f"plant.{k}": v for k, v in over.get("plant", {}).items()})
     # the compiled direct loop's bus profile unless the campaign names another (bus.profile)

@@ -74,8 +74,8 @@ def _longest_run(mask: np.ndarray) -> int:
 
 
 def _run(row) -> "RunResult":  # noqa: F821 - hil.transports.direct.RunResult
-    from ..transports.direct import run_direct
     from ..scenarios import get_scenario
+    from ..transports.direct import run_direct
 
     plant, ctrl, devices, faults = ov.build_inputs(ov.loads(row["overrides"]), row["plant_file"], row["config_file"])
     scenario = get_scenario(row["scenario"], int(row["seed"]))
@@ -96,10 +96,10 @@ def warm_up() -> int:
     from hdfra_rt.config.controller import load_controller_config
     from hdfra_rt.core.controllers import make_controller
 
-    from ..transports.direct import run_direct  # noqa: F401 - the import is the point
-    from ..rig.devices import DeviceSet
     from ..plant.model import Plant
+    from ..rig.devices import DeviceSet
     from ..transports import direct_loop  # noqa: F401
+    from ..transports.direct import run_direct  # noqa: F401 - the import is the point
 
     import scipy.signal  # noqa: F401 - the metrics' filters
 

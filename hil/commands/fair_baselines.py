@@ -12,9 +12,9 @@ from hdfra_rt.cli_common import write_json
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.errors import UserError
 
-from ..paper.baselines import BUDGET, PROCEDURE, tune
 from ..harness import run_case
 from ..options import check_duration, safety_overrides, split_overrides
+from ..paper.baselines import BUDGET, PROCEDURE, tune
 from ..plant.params import load_plant_params
 from ..progress import Progress
 

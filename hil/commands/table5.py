@@ -28,8 +28,8 @@ from hdfra_rt.errors import UserError
 from ..harness import run_case
 from ..options import (add_common, add_duration, check_capture, check_duration, load_configs, load_safety,
                        split_overrides)
-from ..progress import Progress
 from ..paper.report import check_bars, format_bars, format_table, paper_json, plot_results
+from ..progress import Progress
 
 CASES = [(s, c) for s in ("paper-nominal", "paper-disturbed") for c in ("cc", "adrc", "pid")]
 REST_SCENARIOS = ("paper-nominal-rest", "paper-disturbed-rest")

@@ -257,9 +257,9 @@ class _Tandem:
 def test_paper_scheme_on_the_paper_plant_twin(name, overrides):
     """--config paper on --plant paper (eq. 15 nominal model, N m FHS, SFS of eqs. 56-57,
     eq. 40 on the measured velocity) through the ideal loop: the twin agrees."""
-    from hil.transports.ideal import run_direct_ideal
     from hil.plant.params import load_plant_params
     from hil.scenarios import get_scenario
+    from hil.transports.ideal import run_direct_ideal
 
     cfg = load_controller_config("paper", overrides)
     tandems = []

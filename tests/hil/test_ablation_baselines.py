@@ -9,9 +9,9 @@ import math
 
 import pytest
 
-from hil.paper import baselines as bt
 from hil.cli import main
 from hil.commands import ablation, table5
+from hil.paper import baselines as bt
 
 
 def test_ablation_rows_against_the_shipped_reference(tmp_path):

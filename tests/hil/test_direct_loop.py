@@ -17,9 +17,9 @@ from firmware_model.pressure import PressureConfig
 from firmware_model.strain import StrainConfig
 from firmware_model.valve import ValveConfig
 from hdfra_rt.errors import UserError
-from hil.transports.direct import COMPILED_BUS_PROFILE, compiled_config, run_direct
 from hil.rig.devices import DeviceConfigs
 from hil.scenarios import get_scenario
+from hil.transports.direct import COMPILED_BUS_PROFILE, compiled_config, run_direct
 
 DURATION_S = 1.3
 CFG = compiled_config()
@@ -89,8 +89,8 @@ def test_a_device_level_fault_falls_back_to_the_python_path_and_says_why():
 
 
 def test_another_plant_class_is_refused_by_name():
-    from hil.rig.devices import DeviceSet
     from hil.plant.model import Plant
+    from hil.rig.devices import DeviceSet
     from hil.transports.direct_loop import unsupported_reason
     from hdfra_rt.config.controller import load_controller_config
     from hdfra_rt.core.controllers import make_controller

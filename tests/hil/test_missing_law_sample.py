@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from hdfra_rt.config.controller import load_controller_config
-from hil.transports.direct import run_direct
 from hil.scenarios import get_scenario
+from hil.transports.direct import run_direct
 
 CIA = load_controller_config(None, {"bus.profile": "cia"})
 H = 1e-3

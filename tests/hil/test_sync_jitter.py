@@ -11,12 +11,12 @@ import pytest
 
 from hdfra_rt.config.controller import load_controller_config
 from hdfra_rt.errors import UserError
+from hil.harness import run_case
+from hil.metrics import grid_offsets
+from hil.rig.faults import parse_fault, sync_lateness
+from hil.scenarios import get_scenario
 from hil.transports.bus import sample_jitter_us
 from hil.transports.direct import run_direct
-from hil.rig.faults import parse_fault, sync_lateness
-from hil.metrics import grid_offsets
-from hil.harness import run_case
-from hil.scenarios import get_scenario
 
 H = 1e-3
 CIA = load_controller_config(None, {"bus.profile": "cia"})

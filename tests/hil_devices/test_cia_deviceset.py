@@ -21,8 +21,8 @@ def bus_settings(**changes):
 
 @pytest.fixture
 def setup(plant_params):
-    from hil.rig.devices import DeviceSet
     from hil.plant.model import Plant
+    from hil.rig.devices import DeviceSet
 
     def make(seed=0, bus=None, start=True, **kw):
         plant = Plant(plant_params)
@@ -213,8 +213,8 @@ def test_event_driven_tpdos_between_syncs_in_realtime(setup):
 def test_shared_valve_command_frame_reaches_each_valve_through_dummy_mapping(plant_params):
     """cia-shared: one 8-byte RPDO (control word + three setpoints) every substep; each
     valve maps its own setpoint and CiA 301 dummy entries for the other two."""
-    from hil.rig.devices import DeviceSet
     from hil.plant.model import Plant
+    from hil.rig.devices import DeviceSet
 
     plant = Plant(plant_params)
     plant.reset((0.0, 0.3, 0.2))

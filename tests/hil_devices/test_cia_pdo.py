@@ -227,8 +227,8 @@ def test_a_new_tpdo_mapping_is_what_the_frame_carries(cia):
 
 
 def test_a_remapped_frame_no_longer_matches_the_dbc_and_the_controller_drops_it(plant_params):
-    from hil.rig.devices import DeviceSet, PlantTruth
     from hil.plant.model import Plant
+    from hil.rig.devices import DeviceSet, PlantTruth
 
     plant = Plant(plant_params)
     plant.reset((0.0, 0.3, 0.2))

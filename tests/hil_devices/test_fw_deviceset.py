@@ -29,8 +29,8 @@ def drive(ds, plant, n=N, emit=True, hook=None):
 
 @pytest.fixture
 def setup(plant_params):
-    from hil.rig.devices import DeviceSet
     from hil.plant.model import Plant
+    from hil.rig.devices import DeviceSet
 
     def make(seed=0):
         plant = Plant(plant_params)

@@ -65,8 +65,8 @@ def test_reconstruction_error_with_quantisation_and_noise(G):
 def test_reconstruction_on_a_plant_run(plant_params):
     """The strain node on the moving plant (valve current pulses excite both modes):
     the reconstructed modal coordinates track the plant's true ones within the bound."""
-    from hil.rig.devices import DeviceSet, PlantTruth
     from hil.plant.model import Plant
+    from hil.rig.devices import DeviceSet, PlantTruth
 
     plant = Plant(plant_params)
     rest = plant.reset((0.0, 0.3, 0.2))

@@ -326,8 +326,8 @@ def test_watchdog_fault_reaction_moves_the_plant_spool_to_fail_safe(plant_params
     """With the plant: setpoints stop, the amplifier faults within the watchdog time
     (EMCY sent), the current is the fail-safe current at once, and the plant's spool is
     back at its centre (within 2 % of travel) 10 ms later."""
-    from hil.rig.devices import DeviceSet, PlantTruth
     from hil.plant.model import Plant
+    from hil.rig.devices import DeviceSet, PlantTruth
 
     plant = Plant(plant_params)
     plant.reset()
