@@ -2,7 +2,7 @@
 # paper_integrator.pyx): the controller package's generated functions
 # (hdfra_rt/core/arm_dynamics.pxd) and the accessors behind the plants' Python methods
 # mass_matrix / bias / energy (one copy, inlined into each).
-from hdfra_rt.core.arm_dynamics cimport arm_mass_matrix, arm_bias, arm_dynamics, arm_energy
+from hdfra_rt.core.arm_dynamics cimport arm_mass_matrix, arm_bias, arm_energy
 
 
 cdef inline list arm_mass_matrix_of(const double *prm, q):

@@ -14,7 +14,8 @@ from hil.plant.spd_solve cimport cholesky_solve5
 import numpy as np
 cimport numpy as cnp
 
-from hil.plant.arm_model cimport arm_dynamics, arm_mass_matrix_of, arm_bias_of, arm_energy_of
+from hdfra_rt.core.arm_dynamics cimport arm_dynamics
+from hil.plant.arm_model cimport arm_mass_matrix_of, arm_bias_of, arm_energy_of
 
 
 cdef inline double _pos(double x) noexcept nogil:

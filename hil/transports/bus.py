@@ -35,13 +35,13 @@ from hdfra_rt.core.controllers import DIAG_SIZE, diag_slices, make_controller
 from hdfra_rt.errors import DeviceError, UserError
 from hdfra_rt.heartbeat_bridge import start_heartbeat_bridge
 from hdfra_rt.node import ControllerNode
+from hdfra_rt.reference import reference_table
 from hdfra_rt.safety.supervisor import Supervisor
 
-from .direct import RunResult, _result
 from ..metrics import grid_offsets, offset_stats_us, reference_at
 from ..plant.params import load_plant_params
 from ..rig.plant_sim import PlantSimulator
-from hdfra_rt.reference import reference_table
+from .direct import RunResult, _result
 
 BOOT_TIMEOUT_S = 10.0
 #: real time over two processes: SCHED_FIFO of the controller's loop unless --rt-priority
